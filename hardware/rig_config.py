@@ -1,0 +1,407 @@
+"""The ``rig:`` block of a robot file as a frozen dataclass (SI units inside).
+
+The robot loader passes ``robot.rig`` through untouched as a plain dict (mm, rpm, degrees, N,
+V); this module is the one place that parses it. Keys (``*`` = required)::
+
+    rig:
+      gear_ratio*: 297.92                  # motor turns per output (lead-screw) turn
+      encoder_counts_per_motor_rev*: 12    # counts per motor turn (after quadrature decoding)
+      lead_screw_pitch_mm*: 0.6            # carriage travel per output turn
+      motor_max_speed_rpm*: 100            # output shaft
+      max_acceleration_rpm_per_s*: 400     # output shaft
+      translation_travel_mm*: 30
+      axes*: [outer, inner_left, inner_right, inner_translation]
+      frame_rate_hz: 1000                  # sensor-frame stream of the device
+      tendon_min_stroke_mm: -0.5           # how far a tendon axis may go below its taut zero
+      tension_sensor*:
+        gamma_deg*: 52                     # routing angle, T = F / (2 sin 2 gamma)
+        range_n*: 15                       # force-sensor full scale (force on the sensor, N)
+        amplifier_gain*: 13
+        lowpass_hz*: 20                    # RC low-pass after the amplifier
+        sensitivity_mv_per_n: 12.24        # bare sensor output per newton
+        offset_v: 0.25                     # amplifier output at zero force (potentiometer)
+        noise_mv: 2.0                      # RMS noise at the amplifier output (simulation)
+        sensors: [{axis: outer, offset_v: 0.25, gain_n_per_v: 6.29}, ...]   # per-sensor cal.
+      drive_train: {compliance_um_per_n: 25, backlash_um: 8, friction: 0.06,
+                    hysteresis_stroke_um: 40, time_constant_ms: 15, position_gain_per_s: 25}
+      safety: {tension_ceiling_n: null, heartbeat_timeout_ms: 200, frame_timeout_ms: 200,
+               stall_time_ms: 300, stall_distance_um: 3, stall_error_um: 20,
+               slack_stroke_mm: 1.0, slack_tension_n: 0.05, collapse_fraction: 0.5,
+               collapse_window_ms: 50, collapse_min_n: 0.5, on_violation: clamp}
+
+An axis named like a tendon of the robot drives that tendon's stroke; an axis named
+``<tube>_translation`` translates that tube. Per-sensor ``offset_v`` / ``gain_n_per_v`` are
+the calibration: ``F = gain_n_per_v * (signal_v - offset_v)``; when absent they follow from
+``sensitivity_mv_per_n`` and ``amplifier_gain``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from hardware.errors import RigConfigError
+
+AXIS_TENDON = "tendon"
+AXIS_TRANSLATION = "translation"
+_TRANSLATION_SUFFIX = "_translation"
+
+_TOP_REQUIRED = {"gear_ratio", "encoder_counts_per_motor_rev", "lead_screw_pitch_mm",
+                 "motor_max_speed_rpm", "max_acceleration_rpm_per_s", "translation_travel_mm",
+                 "axes", "tension_sensor"}
+_TOP_OPTIONAL = {"frame_rate_hz", "tendon_min_stroke_mm", "drive_train", "safety"}
+_SENSOR_REQUIRED = {"gamma_deg", "range_n", "amplifier_gain", "lowpass_hz"}
+_SENSOR_OPTIONAL = {"sensitivity_mv_per_n", "offset_v", "noise_mv", "sensors"}
+_DRIVE_KEYS = {"compliance_um_per_n", "backlash_um", "friction", "hysteresis_stroke_um",
+               "time_constant_ms", "position_gain_per_s"}
+_SAFETY_KEYS = {"tension_ceiling_n", "heartbeat_timeout_ms", "frame_timeout_ms", "stall_time_ms",
+                "stall_distance_um", "stall_error_um", "slack_stroke_mm", "slack_tension_n",
+                "collapse_fraction", "collapse_window_ms", "collapse_min_n", "on_violation"}
+
+
+@dataclass(frozen=True)
+class SensorCalibration:
+    """One tension sensor: which axis it sits on and its signal -> force calibration.
+
+    ``force = gain * (signal - offset)``: signal in V (amplifier output), force in N on the
+    sensor, gain in N/V, offset in V.
+    """
+
+    axis: str
+    offset: float
+    gain: float
+
+
+@dataclass(frozen=True)
+class TensionSensorConfig:
+    """Three-pulley tension sensor (paper, Tendon Tension Force Sensor). SI units.
+
+    gamma : rad, routing angle; range : N of force on the sensor (full scale);
+    amplifier_gain : V/V; lowpass_hz : Hz; sensitivity : V/N of the bare sensor;
+    noise : V RMS at the amplifier output; sensors : per-sensor calibrations.
+    """
+
+    gamma: float
+    range: float
+    amplifier_gain: float
+    lowpass_hz: float
+    sensitivity: float
+    offset: float
+    noise: float
+    sensors: tuple[SensorCalibration, ...]
+
+    @property
+    def tension_per_force(self) -> float:
+        """T / F_B = 1 / (2 sin 2 gamma) (0.515 at 52 degrees)."""
+        return 1.0 / (2.0 * math.sin(2.0 * self.gamma))
+
+    @property
+    def tension_range(self) -> float:
+        """Tension at the sensor's full-scale force, N (7.7 N for a 15 N sensor)."""
+        return self.range * self.tension_per_force
+
+    @property
+    def nominal_gain(self) -> float:
+        """N of sensor force per V of amplifier output (1 / (sensitivity * amplifier_gain))."""
+        return 1.0 / (self.sensitivity * self.amplifier_gain)
+
+
+@dataclass(frozen=True)
+class AxisConfig:
+    """One actuated axis. ``kind`` is ``"tendon"`` (stroke) or ``"translation"``.
+
+    target : tendon or tube name it drives; min, max : travel limits, m;
+    max_tension : N (tendon axes; inf for translation).
+    """
+
+    name: str
+    kind: str
+    target: str
+    min: float
+    max: float
+    max_tension: float = math.inf
+
+
+@dataclass(frozen=True)
+class DriveTrainConfig:
+    """Drive train between motor carriage and robot (used by the simulated rig).
+
+    compliance : m/N (carriage, sensor pulleys, sheath; beyond the wire stretch in the model);
+    backlash : m (play of the lead-screw nut and tendon routing);
+    friction : dimensionless capstan-like ratio, the sensor reads T (1 +- friction) when moving;
+    hysteresis_stroke : m of motion over which friction changes sign;
+    time_constant : s, motor speed response; position_gain : 1/s, position loop gain.
+    """
+
+    compliance: float = 25e-6
+    backlash: float = 8e-6
+    friction: float = 0.06
+    hysteresis_stroke: float = 40e-6
+    time_constant: float = 0.015
+    position_gain: float = 25.0
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Limits and detector thresholds of :mod:`hardware.safety` (SI units).
+
+    tension_ceiling : N or None (None: min of sensor range and each tendon's max_tension);
+    on_violation : ``"clamp"`` (clamp and log a fault event) or ``"refuse"`` (raise and log).
+    """
+
+    tension_ceiling: float | None = None
+    heartbeat_timeout: float = 0.2
+    frame_timeout: float = 0.2
+    stall_time: float = 0.3
+    stall_distance: float = 3e-6
+    stall_error: float = 20e-6
+    slack_stroke: float = 1.0e-3
+    slack_tension: float = 0.05
+    collapse_fraction: float = 0.5
+    collapse_window: float = 0.05
+    collapse_min: float = 0.5
+    on_violation: str = "clamp"
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """Parsed ``rig:`` block. SI units; ``axes`` resolved against the robot when given.
+
+    gear_ratio : motor turns per output turn; counts_per_motor_rev : encoder counts per motor
+    turn; lead : m per output turn; max_speed : m/s of carriage; max_acceleration : m/s^2;
+    translation_travel : m; frame_rate : Hz; tendon_min_stroke : m (<= 0).
+    """
+
+    gear_ratio: float
+    counts_per_motor_rev: float
+    lead: float
+    max_speed: float
+    max_acceleration: float
+    translation_travel: float
+    axes: tuple[AxisConfig, ...]
+    tension_sensor: TensionSensorConfig
+    drive_train: DriveTrainConfig
+    safety: SafetyConfig
+    frame_rate: float = 1000.0
+    tendon_min_stroke: float = -0.5e-3
+
+    @property
+    def axis_names(self) -> tuple[str, ...]:
+        return tuple(a.name for a in self.axes)
+
+    @property
+    def counts_per_output_rev(self) -> float:
+        """Encoder counts per lead-screw turn (3575.04 for TACTER)."""
+        return self.counts_per_motor_rev * self.gear_ratio
+
+    @property
+    def counts_per_meter(self) -> float:
+        """Encoder counts per metre of carriage travel (5.958e6; 0.168 um per count)."""
+        return self.counts_per_output_rev / self.lead
+
+    def axis_index(self, name: str) -> int:
+        """Index of axis ``name``; KeyError naming the known axes otherwise."""
+        for i, a in enumerate(self.axes):
+            if a.name == name:
+                return i
+        raise KeyError(f"unknown axis {name!r}; known: {', '.join(self.axis_names)}")
+
+    @property
+    def sensor_axes(self) -> tuple[int, ...]:
+        """Axis index of each tension sensor, (n_sensors,)."""
+        return tuple(self.axis_index(s.axis) for s in self.tension_sensor.sensors)
+
+    def tension_ceiling(self, axis: str) -> float:
+        """Tension ceiling of a tendon axis, N: safety override, else min(sensor, tendon)."""
+        if self.safety.tension_ceiling is not None:
+            return self.safety.tension_ceiling
+        ax = self.axes[self.axis_index(axis)]
+        return min(self.tension_sensor.tension_range, ax.max_tension)
+
+
+def _num(d: Mapping, key: str, where: str, default: Any = None, *, positive: bool = False,
+         allow_none: bool = False, source: str = "<rig>") -> Any:
+    if key not in d:
+        if default is None and not allow_none:
+            raise RigConfigError(f"{where}{key}", "missing; add it to the robot file", source)
+        return default
+    v = d[key]
+    if v is None and allow_none:
+        return None
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise RigConfigError(f"{where}{key}", f"must be a finite number, got {v!r}", source)
+    if positive and v <= 0:
+        raise RigConfigError(f"{where}{key}", f"must be > 0, got {v!r}", source)
+    return float(v)
+
+
+def _keys(d: Any, where: str, required: set, optional: set, source: str) -> Mapping:
+    if not isinstance(d, Mapping):
+        raise RigConfigError(where.rstrip("."), f"must be a mapping, got {type(d).__name__}",
+                             source)
+    missing = sorted(required - set(d))
+    if missing:
+        raise RigConfigError(f"{where}{missing[0]}", "missing; add it to the robot file", source)
+    unknown = sorted(set(d) - required - optional)
+    if unknown:
+        known = ", ".join(sorted(required | optional))
+        raise RigConfigError(f"{where}{unknown[0]}", f"unknown key; known: {known}", source)
+    return d
+
+
+def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig>") -> RigConfig:
+    """Parse a ``rig:`` block (file units) into a :class:`RigConfig` (SI).
+
+    Parameters
+    ----------
+    rig : mapping, the raw block (``robot.rig``).
+    robot : tacter_ctrl.robot.Robot or None
+        Resolves tendon axes (max stroke, max tension) and translation axes (tube range).
+        Without it, tendon axes get a 7 mm stroke and an unlimited tension.
+    source : str, for messages.
+
+    Raises
+    ------
+    RigConfigError
+        Missing or invalid key, or an axis that names neither a tendon nor ``<tube>_translation``.
+    """
+    d = _keys(rig, "", _TOP_REQUIRED, _TOP_OPTIONAL, source)
+    gear = _num(d, "gear_ratio", "", positive=True, source=source)
+    cpr = _num(d, "encoder_counts_per_motor_rev", "", positive=True, source=source)
+    lead = _num(d, "lead_screw_pitch_mm", "", positive=True, source=source) * 1e-3
+    rpm = _num(d, "motor_max_speed_rpm", "", positive=True, source=source)
+    rpm_s = _num(d, "max_acceleration_rpm_per_s", "", positive=True, source=source)
+    travel = _num(d, "translation_travel_mm", "", positive=True, source=source) * 1e-3
+    rate = _num(d, "frame_rate_hz", "", 1000.0, positive=True, source=source)
+    min_stroke = _num(d, "tendon_min_stroke_mm", "", -0.5, source=source) * 1e-3
+    if min_stroke > 0:
+        raise RigConfigError("tendon_min_stroke_mm", "must be <= 0", source)
+
+    axes_raw = d["axes"]
+    if not isinstance(axes_raw, list | tuple) or not axes_raw or \
+            not all(isinstance(a, str) for a in axes_raw):
+        raise RigConfigError("axes", "must be a non-empty list of axis names", source)
+    if len(set(axes_raw)) != len(axes_raw):
+        raise RigConfigError("axes", "axis names must be unique", source)
+    axes = []
+    for name in axes_raw:
+        axes.append(_axis(name, robot, travel, min_stroke, source))
+
+    ts = _keys(d["tension_sensor"], "tension_sensor.", _SENSOR_REQUIRED, _SENSOR_OPTIONAL,
+               source)
+    w = "tension_sensor."
+    gamma = math.radians(_num(ts, "gamma_deg", w, source=source))
+    if not 0 < gamma < math.pi / 2 or math.sin(2 * gamma) < 1e-3:
+        raise RigConfigError(f"{w}gamma_deg", "must be between 0 and 90 degrees (exclusive)",
+                             source)
+    sens = _num(ts, "sensitivity_mv_per_n", w, 12.24, positive=True, source=source) * 1e-3
+    amp = _num(ts, "amplifier_gain", w, positive=True, source=source)
+    offset = _num(ts, "offset_v", w, 0.25, source=source)
+    nominal_gain = 1.0 / (sens * amp)
+    sensors_raw = ts.get("sensors")
+    tendon_axes = [a.name for a in axes if a.kind == AXIS_TENDON]
+    if sensors_raw is None:
+        sensors = tuple(SensorCalibration(a, offset, nominal_gain) for a in tendon_axes)
+    else:
+        if not isinstance(sensors_raw, list | tuple):
+            raise RigConfigError(f"{w}sensors", "must be a list of {axis, offset_v, gain_n_per_v}",
+                                 source)
+        sensors = []
+        for i, s in enumerate(sensors_raw):
+            sw = f"{w}sensors[{i}]."
+            s = _keys(s, sw, {"axis"}, {"offset_v", "gain_n_per_v"}, source)
+            if s["axis"] not in tendon_axes:
+                raise RigConfigError(f"{sw}axis", f"must be a tendon axis: {tendon_axes}", source)
+            sensors.append(SensorCalibration(
+                s["axis"], _num(s, "offset_v", sw, offset, source=source),
+                _num(s, "gain_n_per_v", sw, nominal_gain, positive=True, source=source)))
+        sensors = tuple(sensors)
+    tension = TensionSensorConfig(
+        gamma=gamma, range=_num(ts, "range_n", w, positive=True, source=source),
+        amplifier_gain=amp, lowpass_hz=_num(ts, "lowpass_hz", w, positive=True, source=source),
+        sensitivity=sens, offset=offset,
+        noise=_num(ts, "noise_mv", w, 2.0, source=source) * 1e-3, sensors=sensors)
+
+    dt = _keys(d.get("drive_train", {}), "drive_train.", set(), _DRIVE_KEYS, source)
+    base = DriveTrainConfig()
+    w = "drive_train."
+    drive = DriveTrainConfig(
+        compliance=_num(dt, "compliance_um_per_n", w, base.compliance * 1e6,
+                        source=source) * 1e-6,
+        backlash=_num(dt, "backlash_um", w, base.backlash * 1e6, source=source) * 1e-6,
+        friction=_num(dt, "friction", w, base.friction, source=source),
+        hysteresis_stroke=_num(dt, "hysteresis_stroke_um", w, base.hysteresis_stroke * 1e6,
+                               positive=True, source=source) * 1e-6,
+        time_constant=_num(dt, "time_constant_ms", w, base.time_constant * 1e3, positive=True,
+                           source=source) * 1e-3,
+        position_gain=_num(dt, "position_gain_per_s", w, base.position_gain, positive=True,
+                           source=source))
+
+    sf = _keys(d.get("safety", {}), "safety.", set(), _SAFETY_KEYS, source)
+    b = SafetyConfig()
+    w = "safety."
+    ceiling = _num(sf, "tension_ceiling_n", w, None, allow_none=True, source=source)
+    policy = sf.get("on_violation", b.on_violation)
+    if policy not in ("clamp", "refuse"):
+        raise RigConfigError(f"{w}on_violation", "must be 'clamp' or 'refuse'", source)
+
+    def ms(key, default_s):
+        return _num(sf, key, w, default_s * 1e3, positive=True, source=source) * 1e-3
+
+    def um(key, default_m):
+        return _num(sf, key, w, default_m * 1e6, positive=True, source=source) * 1e-6
+
+    safety = SafetyConfig(
+        tension_ceiling=ceiling,
+        heartbeat_timeout=ms("heartbeat_timeout_ms", b.heartbeat_timeout),
+        frame_timeout=ms("frame_timeout_ms", b.frame_timeout),
+        stall_time=ms("stall_time_ms", b.stall_time),
+        stall_distance=um("stall_distance_um", b.stall_distance),
+        stall_error=um("stall_error_um", b.stall_error),
+        slack_stroke=_num(sf, "slack_stroke_mm", w, b.slack_stroke * 1e3, positive=True,
+                          source=source) * 1e-3,
+        slack_tension=_num(sf, "slack_tension_n", w, b.slack_tension, positive=True,
+                           source=source),
+        collapse_fraction=_num(sf, "collapse_fraction", w, b.collapse_fraction, positive=True,
+                               source=source),
+        collapse_window=ms("collapse_window_ms", b.collapse_window),
+        collapse_min=_num(sf, "collapse_min_n", w, b.collapse_min, positive=True,
+                          source=source),
+        on_violation=policy)
+
+    # output-shaft rpm -> carriage m/s
+    return RigConfig(
+        gear_ratio=gear, counts_per_motor_rev=cpr, lead=lead,
+        max_speed=rpm / 60.0 * lead, max_acceleration=rpm_s / 60.0 * lead,
+        translation_travel=travel, axes=tuple(axes), tension_sensor=tension, drive_train=drive,
+        safety=safety, frame_rate=rate, tendon_min_stroke=min_stroke)
+
+
+def _axis(name: str, robot, travel: float, min_stroke: float, source: str) -> AxisConfig:
+    if name.endswith(_TRANSLATION_SUFFIX):
+        tube = name[: -len(_TRANSLATION_SUFFIX)]
+        lo, hi = 0.0, travel
+        if robot is not None:
+            if tube not in robot.tube_names:
+                raise RigConfigError("axes", f"{name!r}: no tube {tube!r} in the robot "
+                                     f"(tubes: {', '.join(robot.tube_names)})", source)
+            t = robot.tubes[robot.tube_index(tube)]
+            lo, hi = max(lo, t.translation[0]), min(hi, t.translation[1])
+        return AxisConfig(name, AXIS_TRANSLATION, tube, lo, hi)
+    if robot is None:
+        return AxisConfig(name, AXIS_TENDON, name, min_stroke, 7e-3)
+    if name not in robot.tendon_names:
+        raise RigConfigError("axes", f"{name!r} is neither a tendon of the robot "
+                             f"({', '.join(robot.tendon_names)}) nor '<tube>_translation'",
+                             source)
+    td = robot.tendons[robot.tendon_index(name)]
+    return AxisConfig(name, AXIS_TENDON, name, min_stroke, td.max_stroke, td.max_tension)
+
+
+def rig_config(robot) -> RigConfig:
+    """:class:`RigConfig` of a loaded robot (``robot.rig`` resolved against its tendons)."""
+    if not robot.rig:
+        raise RigConfigError("", "the robot file has no rig: block", robot.source)
+    return rig_config_from_dict(robot.rig, robot, source=robot.source)

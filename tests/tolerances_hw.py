@@ -1,0 +1,31 @@
+"""Tolerances of the hardware tests, each with its reason."""
+
+# Conversions are closed-form; only float rounding separates them from a hand calculation.
+CONVERSION_REL = 1e-12
+
+# Frame signals travel as float32 on the wire: 24-bit mantissa, relative error <= 6e-8.
+FLOAT32_REL = 1e-6
+
+# Frame streaming: the emulator streams at 1 kHz of device time; the acceptance floor is 500 Hz,
+# measured over a window of >= 1 s so that scheduler stalls on a loaded 2-core machine average out.
+MIN_FRAME_RATE_HZ = 500.0
+RATE_WINDOW_S = 1.0
+
+# Watchdogs fire after 200 ms; on a loaded machine a thread may be late by a scheduler tick or
+# a GC pause, so a reaction is accepted within 200 ms + 800 ms. (The bound is about the watchdog
+# existing and acting, the 200 ms figure itself is tested on the simulated clock, exactly.)
+WATCHDOG_S = 0.2
+WATCHDOG_SLACK_S = 0.8
+
+# Generous deadline for anything over a pty (process start-up with numpy import ~1-2 s).
+PTY_TIMEOUT_S = 20.0
+
+# Crash safety: >= 99 % of frames up to 1 s before SIGKILL must be read back (acceptance).
+CRASH_RECOVERY_FRACTION = 0.99
+
+# Position control settles within a couple of encoder counts (quantisation 0.168 um/count,
+# proportional loop with a one-count dead band).
+POSITION_SETTLE_M = 1.0e-6
+
+# Simulated tracker: sample RMS over 2000 samples of a 0.5 mm RMS noise is within ~3 %.
+TRACKER_RMS_REL = 0.1
