@@ -82,3 +82,52 @@ def tensions_to_signals(tensions, cfg: RigConfig) -> np.ndarray:
     offs = np.array([c.offset for c in sensors])
     gains = np.array([c.gain for c in sensors])
     return tension_to_force(t, cfg.tension_sensor.gamma) / gains + offs
+
+
+def rig_frame_from_wire(msg, cfg: RigConfig, host_time: float = float("nan")):
+    """A wire :class:`~hardware.protocol.Frame` (device units) -> :class:`RigFrame` (SI).
+
+    The one path from device units to SI, used by the serial rig and the simulated rig alike.
+    """
+    from hardware.frames import RigFrame
+    from hardware.protocol import DeviceState
+
+    counts = np.asarray(msg.counts, dtype=np.int64)
+    signals = np.asarray(msg.signals, dtype=float)
+    forces = signals_to_forces(signals, cfg)
+    try:
+        state = DeviceState(msg.state)
+    except ValueError:
+        state = DeviceState.FAULT
+    return RigFrame(
+        t=msg.device_time_us * 1e-6, seq=msg.frame_seq, axes=cfg.axis_names, counts=counts,
+        positions=counts / cfg.counts_per_meter, signals=signals, forces=forces,
+        tensions=force_to_tension(forces, cfg.tension_sensor.gamma),
+        sensor_axes=tuple(s.axis for s in cfg.tension_sensor.sensors), state=state,
+        limit_flags=msg.limit_flags, fault_flags=msg.fault_flags, command_id=msg.command_id,
+        host_time=host_time)
+
+
+def fault_event_from_wire(msg, cfg: RigConfig, source: str = "device"):
+    """A wire :class:`~hardware.protocol.Fault` -> :class:`FaultEvent` (value in SI)."""
+    from hardware.frames import FaultEvent
+    from hardware.protocol import NO_AXIS, FaultCode, Severity
+
+    try:
+        code = FaultCode(msg.code)
+    except ValueError:
+        code = FaultCode.DRIVER
+    try:
+        sev = Severity(msg.severity)
+    except ValueError:
+        sev = Severity.FAULT
+    axis = cfg.axis_names[msg.axis] if msg.axis != NO_AXIS and msg.axis < len(cfg.axes) \
+        else None
+    value = float(msg.value)
+    if code in (FaultCode.TRAVEL_LIMIT, FaultCode.SPEED_LIMIT, FaultCode.STALL):
+        value /= cfg.counts_per_meter
+    elif code == FaultCode.HOST_WATCHDOG:
+        value *= 1e-3
+    text = msg.text or code.name.lower().replace("_", " ")
+    return FaultEvent(t=msg.device_time_us * 1e-6, code=code, severity=sev,
+                      message=f"device: {text}", axis=axis, value=value, source=source)
