@@ -1,0 +1,345 @@
+"""Clearance queries: signed distance per structure and per role, body clearance of a robot.
+
+Sign convention (see :mod:`tacter_ctrl.anatomy.scenario`): every distance returned here is the
+"safe" signed distance, positive where the robot may be: inside the free space (the union of
+the ``free_space`` structures) and outside each ``wall`` / ``critical`` solid.
+
+For a robot body sampled as backbone points with radii, per point and structure:
+
+- ``gap = d - r``: surface-to-surface clearance (< 0: the body touches or penetrates a solid,
+  or pokes out of the free space);
+- ``slack = d - r - margin``: what is left of the structure's clearance margin (< 0: the
+  margin is violated). A configuration is acceptable when every slack is >= 0.
+
+Per role, solids combine with ``min`` over structures; free space with ``max`` (a point is in
+the union if it is inside any lumen; max of the lumens' distances is a conservative distance
+to the union). Grid values saturate at +-band (default 5 mm): larger magnitudes mean "at least".
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from tacter_ctrl.anatomy.scenario import CONSTRAINT_ROLES, Scenario, Structure
+from tacter_ctrl.anatomy.sdf import (
+    DEFAULT_BAND,
+    DEFAULT_SPACING,
+    DistanceGrid,
+    cached_grid,
+)
+from tacter_ctrl.errors import InputError
+
+#: Radii from DESIGN.md (the robot file is authoritative): rigid shaft and outer robot 1.97 mm,
+#: inner robot 1.51 mm.
+SHAFT_RADIUS = 1.97e-3
+OUTER_RADIUS = 1.97e-3
+INNER_RADIUS = 1.51e-3
+#: Grid padding outside a free-space lumen, m (points farther out are failing anyway).
+FREE_SPACE_PAD = 2e-3
+
+
+@dataclass(frozen=True, eq=False)
+class PointClearance:
+    """Per-point clearance for one role.
+
+    Attributes
+    ----------
+    role : str
+    gap : (n,) float, m
+        ``d - r`` for the binding structure of each point.
+    slack : (n,) float, m
+        ``d - r - margin`` (min over solids; max over free-space lumens).
+    structure : (n,) int
+        Index into ``names`` of the structure that sets ``slack``.
+    names : tuple of str
+    """
+
+    role: str
+    gap: np.ndarray
+    slack: np.ndarray
+    structure: np.ndarray
+    names: tuple
+
+
+@dataclass(frozen=True)
+class RoleClearance:
+    """Worst clearance of a body for one role.
+
+    Attributes
+    ----------
+    role : str
+    clearance : float, m
+        Minimum surface gap ``d - r`` over the body points.
+    clearance_structure : str
+    clearance_point : int
+        Index of the body point where the minimum gap occurs.
+    slack : float, m
+        Minimum margin slack ``d - r - margin`` (< 0: margin violated).
+    slack_structure : str
+    slack_point : int
+    """
+
+    role: str
+    clearance: float
+    clearance_structure: str
+    clearance_point: int
+    slack: float
+    slack_structure: str
+    slack_point: int
+
+    @property
+    def ok(self) -> bool:
+        """True when the margin is respected everywhere."""
+        return self.slack >= 0.0
+
+
+@dataclass(frozen=True)
+class BodyClearance:
+    """Clearance of a robot body per role (``free_space``, ``wall``, ``critical``)."""
+
+    roles: dict
+
+    def __getitem__(self, role: str) -> RoleClearance:
+        return self.roles[role]
+
+    @property
+    def ok(self) -> bool:
+        """True when no role's margin is violated."""
+        return all(r.ok for r in self.roles.values())
+
+    @property
+    def binding(self) -> RoleClearance:
+        """The role clearance with the smallest slack."""
+        return min(self.roles.values(), key=lambda r: r.slack)
+
+
+class ClearanceField:
+    """Signed distances of a scenario's structures from cached grids, with exact fallback.
+
+    Build with :meth:`build`. Queries are vectorised: points (n, 3) in metres in the anatomy
+    frame. Inside a structure's grid the value is trilinear; outside it, a point whose distance
+    to the structure's bounding box is at least ``band`` gets the saturated value, otherwise
+    the exact mesh distance (trimesh).
+
+    Attributes
+    ----------
+    scenario : Scenario
+    grids : dict[str, DistanceGrid or None]
+        None for structures with no grid (entirely outside the clearance region).
+    band, spacing : float, m
+    build_seconds : dict[str, float]
+        Grid build (or cache load) time per structure.
+    cache_hits : dict[str, bool]
+    """
+
+    def __init__(self, scenario: Scenario, grids: dict, band: float, spacing: float,
+                 build_seconds: dict | None = None, cache_hits: dict | None = None):
+        self.scenario = scenario
+        self.grids = grids
+        self.band = band
+        self.spacing = spacing
+        self.build_seconds = build_seconds or {}
+        self.cache_hits = cache_hits or {}
+        self._by_name = {s.name: s for s in scenario.structures}
+
+    @classmethod
+    def build(cls, scenario: Scenario, *, spacing: float = DEFAULT_SPACING,
+              band: float = DEFAULT_BAND, cache=None, roles=None) -> ClearanceField:
+        """Build (or load from the cache) the grid of every structure.
+
+        Parameters
+        ----------
+        scenario : Scenario
+        spacing : float, m
+            Grid spacing (<= 0.25 mm recommended where the robot travels).
+        band : float, m
+            Saturation magnitude; must exceed radius + margin (1.97 + 1.5 mm) with room for
+            gradients.
+        cache : Path, str, None or False
+            Cache folder (None: ``$TACTER_CACHE_DIR`` or ``~/.cache/tacter/sdf``; False: off).
+        roles : iterable of str or None
+            Only build grids for these roles (others use the exact fallback).
+        """
+        grids, secs, hits = {}, {}, {}
+        region = scenario.clearance_region
+        for s in scenario.structures:
+            if roles is not None and s.role not in roles:
+                grids[s.name] = None
+                continue
+            pad = FREE_SPACE_PAD if s.positive_inside else band
+            lo = np.maximum(s.bounds[0] - pad, region[0])
+            hi = np.minimum(s.bounds[1] + pad, region[1])
+            if np.any(hi - lo < 2 * spacing):
+                grids[s.name] = None
+                continue
+            t0 = time.perf_counter()
+            grid, hit = cached_grid(s.name, s.vertices, s.faces, s.content_hash, lo, hi,
+                                    positive_inside=s.positive_inside, spacing=spacing,
+                                    band=band, cache=cache)
+            secs[s.name] = time.perf_counter() - t0
+            hits[s.name] = hit
+            grids[s.name] = grid
+        return cls(scenario, grids, band, spacing, secs, hits)
+
+    # ---------------------------------------------------------------------- per structure
+    def grid(self, name: str) -> DistanceGrid | None:
+        """The distance grid of structure ``name`` (None when it has none)."""
+        self.scenario.structure(name)
+        return self.grids.get(name)
+
+    def distance(self, name: str, points: np.ndarray, *, gradient: bool = False,
+                 exact: bool = False):
+        """Safe signed distance to one structure (positive on the allowed side), m.
+
+        Parameters
+        ----------
+        name : str
+        points : (n, 3) float, m, anatomy frame
+        gradient : bool
+            Also return d(distance)/d(point), (n, 3).
+        exact : bool
+            Skip the grid: exact mesh distance everywhere, not saturated.
+        """
+        p = _points(points)
+        s = self.scenario.structure(name)
+        if exact:
+            return _exact(s, p, gradient, None)
+        grid = self.grids.get(name)
+        d = np.empty(len(p))
+        g = np.zeros((len(p), 3)) if gradient else None
+        inside = grid.contains(p) if grid is not None else np.zeros(len(p), bool)
+        if inside.any():
+            if gradient:
+                d[inside], g[inside] = grid.interpolate(p[inside], gradient=True)
+            else:
+                d[inside] = grid.interpolate(p[inside])
+        out = ~inside
+        if out.any():
+            po = p[out]
+            lo, hi = s.bounds
+            box_d = np.linalg.norm(po - np.clip(po, lo, hi), axis=1)
+            far = box_d >= self.band
+            sat = -self.band if s.positive_inside else self.band
+            do = np.full(len(po), sat)
+            go = np.zeros((len(po), 3))
+            if (~far).any():
+                res = _exact(s, po[~far], gradient, self.band)
+                if gradient:
+                    do[~far], go[~far] = res
+                else:
+                    do[~far] = res
+            d[out] = do
+            if gradient:
+                g[out] = go
+        return (d, g) if gradient else d
+
+    # --------------------------------------------------------------------------- per role
+    def role_distance(self, role: str, points: np.ndarray, *, gradient: bool = False):
+        """Safe signed distance for a role: max over free-space lumens (union), min over
+        solids.
+
+        Returns
+        -------
+        d : (n,) float, m
+        which : (n,) int
+            Index into ``scenario.with_role(role)`` of the structure that sets ``d``.
+        grad : (n, 3) float, only when ``gradient``
+        """
+        p = _points(points)
+        structs = self._role_structures(role)
+        res = [self.distance(s.name, p, gradient=gradient) for s in structs]
+        ds = np.stack([r[0] if gradient else r for r in res])
+        which = np.argmax(ds, 0) if role == "free_space" else np.argmin(ds, 0)
+        d = ds[which, np.arange(len(p))]
+        if not gradient:
+            return d, which
+        gs = np.stack([r[1] for r in res])
+        return d, which, gs[which, np.arange(len(p))]
+
+    def point_clearance(self, points: np.ndarray, radii) -> dict[str, PointClearance]:
+        """Per-point gap and margin slack for every constraint role present.
+
+        Parameters
+        ----------
+        points : (n, 3) float, m, anatomy frame
+            Backbone points of the robot.
+        radii : (n,) float or float, m
+            Body radius at each point (shaft and outer 1.97 mm, inner 1.51 mm).
+        """
+        p = _points(points)
+        r = np.broadcast_to(np.asarray(radii, float), (len(p),)) if np.ndim(radii) == 0 \
+            else np.asarray(radii, float)
+        if r.shape != (len(p),):
+            raise InputError(f"radii must have shape ({len(p)},) or be a scalar, got "
+                             f"{r.shape}")
+        out = {}
+        for role in CONSTRAINT_ROLES:
+            structs = self.scenario.with_role(role)
+            if not structs:
+                continue
+            gaps = np.stack([self.distance(s.name, p) - r for s in structs])
+            slacks = gaps - np.array([s.margin for s in structs])[:, None]
+            pick = np.argmax(slacks, 0) if role == "free_space" else np.argmin(slacks, 0)
+            cols = np.arange(len(p))
+            out[role] = PointClearance(role, gaps[pick, cols], slacks[pick, cols], pick,
+                                       tuple(s.name for s in structs))
+        return out
+
+    def body_clearance(self, points: np.ndarray, radii) -> BodyClearance:
+        """Worst clearance of a robot body per role and where it occurs.
+
+        Parameters
+        ----------
+        points : (n, 3) float, m, anatomy frame;  radii : (n,) float or float, m
+
+        Returns
+        -------
+        BodyClearance
+            ``roles[role]`` gives the minimum gap and minimum margin slack, the structure
+            and the point index of each.
+        """
+        pcs = self.point_clearance(points, radii)
+        roles = {}
+        for role, pc in pcs.items():
+            ig = int(np.argmin(pc.gap))
+            isl = int(np.argmin(pc.slack))
+            roles[role] = RoleClearance(role, float(pc.gap[ig]), pc.names[pc.structure[ig]], ig,
+                                        float(pc.slack[isl]), pc.names[pc.structure[isl]], isl)
+        return BodyClearance(roles)
+
+    def _role_structures(self, role: str) -> tuple[Structure, ...]:
+        structs = self.scenario.with_role(role)
+        if not structs:
+            raise InputError(f"scenario {self.scenario.name!r} has no {role!r} structure")
+        return structs
+
+
+def _points(points) -> np.ndarray:
+    p = np.asarray(points, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise InputError(f"points must have shape (n, 3) in metres, got {p.shape}")
+    return p
+
+
+def _exact(s: Structure, p: np.ndarray, gradient: bool, band: float | None):
+    """Exact safe signed distance (and gradient) of points to structure ``s`` via trimesh
+    (independent of the libigl code that builds the grids)."""
+    import trimesh
+
+    sign = -1.0 if s.positive_inside else 1.0
+    closest, dist, _ = trimesh.proximity.closest_point(s.mesh, p)
+    outside_sign = np.where(s.mesh.contains(p), -1.0, 1.0)
+    d = sign * outside_sign * dist
+    if band is not None:
+        d = np.clip(d, -band, band)
+    if not gradient:
+        return d
+    diff = p - closest
+    n = np.linalg.norm(diff, axis=1, keepdims=True)
+    g = np.where(n > 1e-12, diff / np.maximum(n, 1e-12), 0.0) * (sign * outside_sign)[:, None]
+    if band is not None:
+        g[np.abs(d) >= band] = 0.0
+    return d, g

@@ -1,0 +1,177 @@
+"""Label-map files: 3D Slicer ``.seg.nrrd`` segmentations and NIfTI label maps.
+
+A label map is read into a :class:`LabelVolume` (integer voxels, voxel-to-space affine, space
+name, segment table). :func:`label_surface` turns one label into a closed triangle mesh with
+marching cubes (scikit-image), in the volume's space and length unit.
+
+3D Slicer ``.seg.nrrd`` keys used: ``space`` (``left-posterior-superior`` or
+``right-anterior-superior``), ``space directions``, ``space origin`` and, per segment N,
+``SegmentN_Name``, ``SegmentN_LabelValue`` and ``SegmentN_Layer`` (4-D files hold one layer
+per axis-0 index). NIfTI world coordinates are RAS by definition (the ``qform``/``sform``).
+"""
+
+from __future__ import annotations
+
+import shlex
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tacter_ctrl.anatomy.errors import ScenarioError
+
+_NRRD_SPACES = {
+    "left-posterior-superior": "LPS", "lps": "LPS",
+    "right-anterior-superior": "RAS", "ras": "RAS",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class LabelVolume:
+    """An integer label map with its geometry.
+
+    Attributes
+    ----------
+    labels : (L, I, J, K) int
+        Label values; ``L`` layers (1 for plain 3-D maps).
+    affine : (4, 4) float
+        Voxel index (i, j, k, 1) -> space coordinates in the file's unit (mm for Slicer/NIfTI).
+    space : str
+        ``"LPS"`` or ``"RAS"``.
+    segments : dict[str, tuple[int, int]]
+        Segment name -> (layer, label value).
+    source : str
+        File the volume came from.
+    """
+
+    labels: np.ndarray
+    affine: np.ndarray
+    space: str
+    segments: dict = field(default_factory=dict)
+    source: str = "<memory>"
+
+
+def read_seg_nrrd(path: str | Path) -> LabelVolume:
+    """Read a 3D Slicer segmentation (``.seg.nrrd``, 3-D or layered 4-D)."""
+    import nrrd
+
+    path = _existing(path)
+    try:
+        data, header = nrrd.read(str(path))
+    except Exception as exc:
+        raise ScenarioError(str(path), "", f"cannot read NRRD ({exc})") from exc
+    space_name = str(header.get("space", "left-posterior-superior")).lower()
+    if space_name not in _NRRD_SPACES:
+        raise ScenarioError(str(path), "space", f"unsupported NRRD space {space_name!r}: "
+                            "use left-posterior-superior or right-anterior-superior")
+    directions = np.asarray(header.get("space directions"), dtype=float)
+    if directions.ndim != 2:
+        raise ScenarioError(str(path), "space directions", "missing or malformed")
+    spatial_rows = np.all(np.isfinite(directions), axis=1)
+    directions = directions[spatial_rows]
+    if data.ndim == 3:
+        data = data[None]
+    elif data.ndim == 4 and spatial_rows.sum() == 3 and not spatial_rows[0]:
+        pass
+    else:
+        raise ScenarioError(str(path), "", f"expected a 3-D or layered 4-D label map, got "
+                            f"shape {data.shape}")
+    origin = np.asarray(header.get("space origin", np.zeros(3)), dtype=float)
+    affine = np.eye(4)
+    affine[:3, :3] = directions.T
+    affine[:3, 3] = origin
+    segments: dict[str, tuple[int, int]] = {}
+    i = 0
+    while f"Segment{i}_Name" in header or f"Segment{i}_ID" in header:
+        name = str(header.get(f"Segment{i}_Name", header.get(f"Segment{i}_ID")))
+        value = int(header.get(f"Segment{i}_LabelValue", i + 1))
+        layer = int(header.get(f"Segment{i}_Layer", 0))
+        segments[name] = (layer, value)
+        i += 1
+    return LabelVolume(np.asarray(data), affine, _NRRD_SPACES[space_name], segments, str(path))
+
+
+def read_nifti_labels(path: str | Path, label_table: str | Path | None = None) -> LabelVolume:
+    """Read a NIfTI label map (world coordinates RAS) with an optional label table file."""
+    import nibabel as nib
+
+    path = _existing(path)
+    try:
+        img = nib.load(str(path))
+        data = np.asarray(img.dataobj)
+    except Exception as exc:
+        raise ScenarioError(str(path), "", f"cannot read NIfTI ({exc})") from exc
+    if data.ndim == 4 and data.shape[3] == 1:
+        data = data[..., 0]
+    if data.ndim != 3:
+        raise ScenarioError(str(path), "", f"expected a 3-D label map, got shape {data.shape}")
+    if np.issubdtype(data.dtype, np.floating):
+        if not np.all(np.isfinite(data)) or np.any(data != np.round(data)):
+            raise ScenarioError(str(path), "", "label map holds non-integer values: save it "
+                                "as an integer label map")
+    segments = read_label_table(label_table) if label_table is not None else {}
+    return LabelVolume(np.rint(data).astype(np.int64)[None], np.asarray(img.affine, float),
+                       "RAS", segments, str(path))
+
+
+def read_label_table(path: str | Path) -> dict[str, tuple[int, int]]:
+    """Parse a label table: one ``value name [r g b [a]]`` line per label (3D Slicer colour
+    table), or ITK-SNAP label descriptions (``value r g b a vis msh "name"``); ``#`` comments.
+
+    Returns name -> (layer 0, value).
+    """
+    path = _existing(path)
+    table: dict[str, tuple[int, int]] = {}
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        try:
+            tokens = shlex.split(line)
+            value = int(tokens[0])
+            name = tokens[-1] if len(tokens) >= 8 else tokens[1]
+        except (ValueError, IndexError) as exc:
+            raise ScenarioError(str(path), f"line {lineno}", "expected 'value name [r g b a]'"
+                                ) from exc
+        table[name] = (0, value)
+    return table
+
+
+def label_surface(volume: LabelVolume, layer: int, value: int) -> tuple[np.ndarray, np.ndarray]:
+    """Closed surface of the voxels equal to ``value`` in ``layer`` (marching cubes, level 0.5).
+
+    Returns
+    -------
+    vertices : (n, 3) float, file unit, volume's space
+    faces : (m, 3) int, outward-facing (positive enclosed volume)
+    """
+    from skimage.measure import marching_cubes
+
+    if not 0 <= layer < volume.labels.shape[0]:
+        raise ScenarioError(volume.source, "", f"segment layer {layer} does not exist "
+                            f"(file has {volume.labels.shape[0]})")
+    mask = volume.labels[layer] == value
+    if not mask.any():
+        raise ScenarioError(volume.source, "", f"label value {value} has no voxels: check the "
+                            "label number or the segment name")
+    padded = np.pad(mask, 1).astype(np.float32)
+    verts, faces, _, _ = marching_cubes(padded, level=0.5)
+    verts = verts - 1.0
+    verts = verts @ volume.affine[:3, :3].T + volume.affine[:3, 3]
+    faces = faces.astype(np.int64)
+    if _signed_volume(verts, faces) < 0:
+        faces = faces[:, ::-1].copy()
+    return verts, faces
+
+
+def _signed_volume(v: np.ndarray, f: np.ndarray) -> float:
+    a, b, c = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def _existing(path: str | Path) -> Path:
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(str(path), "", "file not found: check the path (relative paths are "
+                            "resolved against the scenario file's folder)")
+    return path

@@ -1,0 +1,595 @@
+"""Anatomy scenarios: frozen dataclasses and the YAML loader.
+
+A scenario file (YAML, lengths in mm) names the structures of one patient or phantom, each with
+a role, the entry (robot base pose at insertion 0), the targets and the robot file. Loading
+returns a :class:`Scenario` in SI units (metres) in the scenario's anatomy frame.
+
+Roles and signs (used everywhere in :mod:`tacter_ctrl.anatomy`):
+
+``free_space``
+    A lumen the robot must stay INSIDE (airway, vestibule, sphenoidotomy, sinus). Several
+    free-space structures form a union. Signed distance is positive inside.
+``wall`` and ``critical``
+    Solids the robot must stay OUT of (turbinates, septum; carotids, optic nerves, pituitary).
+    Signed distance is positive outside.
+``target_region``
+    Informational solid (e.g. the natural sphenoid ostium); positive outside; not a constraint.
+
+So for every constraint structure the "safe" distance is positive where the robot may be.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tacter_ctrl.anatomy.errors import ScenarioError
+
+ROLES = ("wall", "critical", "free_space", "target_region")
+#: Roles that constrain the robot (used by the clearance queries).
+CONSTRAINT_ROLES = ("free_space", "wall", "critical")
+DEFAULT_MARGIN_MM = {"critical": 1.5, "wall": 0.5, "free_space": 0.5, "target_region": 0.0}
+UNIT_SCALE = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
+#: Plausible extent of an anatomy scene (largest bounding-box side), mm.
+SCENE_EXTENT_MM = (10.0, 1000.0)
+
+_TOP_KEYS = {"name", "description", "units", "coordinates", "structures", "entry", "targets",
+             "robot", "registration", "label_maps", "landmarks_mm", "clearance_region_mm",
+             "generator"}
+_STRUCT_KEYS = {"name", "role", "mesh", "label_map", "label", "segment", "margin_mm", "snomed",
+                "color", "space", "description"}
+_ENTRY_KEYS = {"point_mm", "direction", "roll_reference", "insertion_mm"}
+_TARGET_KEYS = {"name", "point_mm", "approach", "reachable", "reason", "description"}
+
+
+def _ro(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class Structure:
+    """One anatomical structure as a closed triangle mesh.
+
+    Attributes
+    ----------
+    name : str
+    role : str
+        One of :data:`ROLES`.
+    margin : float
+        Clearance margin, m (defaults: critical 1.5 mm, wall and free_space 0.5 mm).
+    vertices : (n, 3) float, m, anatomy frame
+    faces : (m, 3) int
+        Outward-facing triangles.
+    source : str
+        File (and label) it came from.
+    snomed : str or None
+        SNOMED CT concept id.
+    color : (3,) float in [0, 1] or None
+    """
+
+    name: str
+    role: str
+    margin: float
+    vertices: np.ndarray
+    faces: np.ndarray
+    source: str = "<memory>"
+    snomed: str | None = None
+    color: tuple[float, float, float] | None = None
+
+    @property
+    def positive_inside(self) -> bool:
+        """True for free space (signed distance positive inside), else positive outside."""
+        return self.role == "free_space"
+
+    @cached_property
+    def mesh(self):
+        """The structure as a ``trimesh.Trimesh`` (m); built on first use."""
+        import trimesh
+
+        return trimesh.Trimesh(np.array(self.vertices), np.array(self.faces), process=False)
+
+    @cached_property
+    def content_hash(self) -> str:
+        """SHA-256 of the vertices (float64, m) and faces (int64): the distance-cache key."""
+        h = hashlib.sha256()
+        h.update(np.ascontiguousarray(self.vertices, dtype="<f8").tobytes())
+        h.update(np.ascontiguousarray(self.faces, dtype="<i8").tobytes())
+        return h.hexdigest()
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float, m: min and max corner of the bounding box."""
+        return np.array([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+
+@dataclass(frozen=True, eq=False)
+class Entry:
+    """The robot base pose at insertion 0 and the insertion range.
+
+    The base frame's origin is at ``point`` at insertion 0; its z axis is ``direction``;
+    its x axis (toward the outer robot's tendon, the bending side at roll 0) is
+    ``roll_reference``. Base insertion ``s`` moves the origin to ``point + s * direction``;
+    base roll turns x about z (right-handed).
+
+    Attributes
+    ----------
+    point : (3,) float, m, anatomy frame
+    direction : (3,) float, unit
+    roll_reference : (3,) float, unit, orthogonal to ``direction``
+    insertion_range : (2,) float, m
+        Allowed base insertion, (min, max).
+    """
+
+    point: np.ndarray
+    direction: np.ndarray
+    roll_reference: np.ndarray
+    insertion_range: np.ndarray
+
+    def base_pose(self, insertion: float = 0.0, roll: float = 0.0) -> np.ndarray:
+        """Return the (4, 4) base frame in the anatomy frame (m) for insertion (m), roll (rad)."""
+        z = self.direction
+        x0 = self.roll_reference
+        y0 = np.cross(z, x0)
+        c, s = np.cos(roll), np.sin(roll)
+        x = c * x0 + s * y0
+        y = np.cross(z, x)
+        pose = np.eye(4)
+        pose[:3, 0], pose[:3, 1], pose[:3, 2] = x, y, z
+        pose[:3, 3] = self.point + insertion * z
+        return pose
+
+
+@dataclass(frozen=True, eq=False)
+class Target:
+    """A named goal point for the robot tip.
+
+    Attributes
+    ----------
+    name : str
+    point : (3,) float, m, anatomy frame
+    approach : (3,) float, unit, or None
+        Preferred tip direction at the target.
+    reachable : bool
+        False for targets shipped on purpose out of TACTER's reach.
+    reason : str or None
+        Why the target cannot be reached (documented for ``reachable: false``).
+    """
+
+    name: str
+    point: np.ndarray
+    approach: np.ndarray | None = None
+    reachable: bool = True
+    reason: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A loaded anatomy scenario (SI units, anatomy frame).
+
+    Attributes
+    ----------
+    name : str
+    source : Path or None
+        The scenario file.
+    coordinates : str
+        ``"RAS"`` or ``"LPS"``: the anatomy frame's convention.
+    units : str
+        Length unit of the mesh and label-map files (YAML values are always mm).
+    structures : tuple of Structure
+    entry : Entry
+    targets : tuple of Target
+    robot_file : Path or None
+    registration : (4, 4) float
+        File coordinates (after the convention change) -> anatomy frame; translation in m.
+    landmarks : dict[str, (3,) float], m
+    clearance_region : (2, 3) float, m
+        Box where the robot travels; distance grids are built over it.
+    description : str
+    """
+
+    name: str
+    source: Path | None
+    coordinates: str
+    units: str
+    structures: tuple[Structure, ...]
+    entry: Entry
+    targets: tuple[Target, ...]
+    robot_file: Path | None = None
+    registration: np.ndarray = field(default_factory=lambda: np.eye(4))
+    landmarks: dict = field(default_factory=dict)
+    clearance_region: np.ndarray | None = None
+    description: str = ""
+
+    def structure(self, name: str) -> Structure:
+        """Return the structure called ``name`` (ScenarioError listing the names if absent)."""
+        for s in self.structures:
+            if s.name == name:
+                return s
+        raise ScenarioError(str(self.source), "structures", f"no structure {name!r}; have "
+                            f"{', '.join(s.name for s in self.structures)}")
+
+    def target(self, name: str) -> Target:
+        """Return the target called ``name``."""
+        for t in self.targets:
+            if t.name == name:
+                return t
+        raise ScenarioError(str(self.source), "targets", f"no target {name!r}; have "
+                            f"{', '.join(t.name for t in self.targets)}")
+
+    def with_role(self, role: str) -> tuple[Structure, ...]:
+        """Structures whose role is ``role``."""
+        return tuple(s for s in self.structures if s.role == role)
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) float, m: bounding box of all structures."""
+        b = np.array([s.bounds for s in self.structures])
+        return np.array([b[:, 0].min(axis=0), b[:, 1].max(axis=0)])
+
+
+# ----------------------------------------------------------------------------------- loading
+def load_scenario(path: str | Path, *, validate_targets: bool = True) -> Scenario:
+    """Load and validate a scenario YAML file.
+
+    Parameters
+    ----------
+    path : str or Path
+        Scenario file; relative mesh, label-map and robot paths resolve against its folder.
+    validate_targets : bool
+        Check that targets lie in the scene and outside every critical structure.
+
+    Raises
+    ------
+    ScenarioError
+        With the file, the key and the fix for every problem found.
+    """
+    import yaml
+
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(str(path), "", "scenario file not found")
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ScenarioError(str(path), "", f"not valid YAML: {exc}") from exc
+    if not isinstance(doc, dict):
+        raise ScenarioError(str(path), "", "expected a mapping at the top level")
+    return scenario_from_dict(doc, source=path, validate_targets=validate_targets)
+
+
+def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
+                       validate_targets: bool = True) -> Scenario:
+    """Build a :class:`Scenario` from an already parsed document (see :func:`load_scenario`)."""
+    src = str(source) if source is not None else "<dict>"
+    base_dir = source.parent if source is not None else Path.cwd()
+    _check_keys(doc, _TOP_KEYS, src, "")
+    for key in ("name", "structures", "entry", "targets"):
+        if key not in doc:
+            raise ScenarioError(src, key, "required key is missing")
+    units = str(doc.get("units", "mm"))
+    if units not in UNIT_SCALE:
+        raise ScenarioError(src, "units", f"unknown unit {units!r}: use one of "
+                            f"{', '.join(UNIT_SCALE)}")
+    scale = UNIT_SCALE[units]
+    coords = str(doc.get("coordinates", "RAS")).upper()
+    if coords not in ("RAS", "LPS"):
+        raise ScenarioError(src, "coordinates", f"unknown convention {coords!r}: use RAS or LPS")
+    registration = _registration(doc.get("registration"), src)
+    label_maps = _label_map_specs(doc.get("label_maps") or {}, src, base_dir)
+
+    raw = doc["structures"]
+    if not isinstance(raw, list) or not raw:
+        raise ScenarioError(src, "structures", "expected a non-empty list of structures")
+    structures: list[Structure] = []
+    seen: set[str] = set()
+    loaded_maps: dict[str, Any] = {}
+    for i, sd in enumerate(raw):
+        where = f"structures[{i}]"
+        if not isinstance(sd, dict):
+            raise ScenarioError(src, where, "expected a mapping")
+        _check_keys(sd, _STRUCT_KEYS, src, where)
+        name = sd.get("name")
+        if not name or not isinstance(name, str):
+            raise ScenarioError(src, f"{where}.name", "every structure needs a name")
+        if name in seen:
+            raise ScenarioError(src, f"{where}.name", f"duplicate structure name {name!r}")
+        seen.add(name)
+        role = sd.get("role")
+        if role not in ROLES:
+            raise ScenarioError(src, f"{where}.role", f"unknown role {role!r} for {name!r}: use "
+                                f"one of {', '.join(ROLES)}")
+        verts, faces, origin = _structure_geometry(sd, where, src, base_dir, coords, label_maps,
+                                                   loaded_maps)
+        verts = verts * scale
+        verts = verts @ registration[:3, :3].T + registration[:3, 3]
+        margin_mm = float(sd.get("margin_mm", DEFAULT_MARGIN_MM[role]))
+        if not np.isfinite(margin_mm) or margin_mm < 0:
+            raise ScenarioError(src, f"{where}.margin_mm", "margin must be >= 0 mm")
+        structures.append(_make_structure(name, role, margin_mm * 1e-3, verts, faces, origin,
+                                          sd, src, where))
+    _check_extent(structures, units, src)
+
+    entry = _entry(doc["entry"], src)
+    targets = _targets(doc["targets"], src)
+    landmarks = {str(k): _ro(_vec3(v, src, f"landmarks_mm.{k}") * 1e-3)
+                 for k, v in (doc.get("landmarks_mm") or {}).items()}
+    robot = doc.get("robot")
+    robot_file = None
+    if robot is not None:
+        robot_file = (base_dir / str(robot)).resolve()
+        if not robot_file.is_file():
+            raise ScenarioError(src, "robot", f"robot file {robot_file} not found: fix the "
+                                "relative path (resolved against the scenario's folder)")
+    scen_bounds = np.array([[s.vertices.min(0) for s in structures],
+                            [s.vertices.max(0) for s in structures]])
+    bounds = np.array([scen_bounds[0].min(0), scen_bounds[1].max(0)])
+    region = doc.get("clearance_region_mm")
+    if region is not None:
+        if not isinstance(region, dict) or set(region) != {"min", "max"}:
+            raise ScenarioError(src, "clearance_region_mm", "expected {min: [x,y,z], max: ...}")
+        lo = _vec3(region["min"], src, "clearance_region_mm.min") * 1e-3
+        hi = _vec3(region["max"], src, "clearance_region_mm.max") * 1e-3
+        if np.any(hi <= lo):
+            raise ScenarioError(src, "clearance_region_mm", "max must exceed min on every axis")
+        clearance_region = np.array([lo, hi])
+    else:
+        free = [s for s in structures if s.role == "free_space"] or structures
+        clearance_region = np.array([np.min([s.vertices.min(0) for s in free], axis=0) - 5e-3,
+                                     np.max([s.vertices.max(0) for s in free], axis=0) + 5e-3])
+    scenario = Scenario(
+        name=str(doc["name"]), source=source, coordinates=coords, units=units,
+        structures=tuple(structures), entry=entry, targets=tuple(targets),
+        robot_file=robot_file, registration=_ro(registration), landmarks=landmarks,
+        clearance_region=_ro(clearance_region), description=str(doc.get("description", "")),
+    )
+    if validate_targets:
+        _check_points(scenario, bounds, src)
+    return scenario
+
+
+def _check_keys(d: dict, allowed: set[str], src: str, where: str) -> None:
+    unknown = sorted(set(d) - allowed)
+    if unknown:
+        prefix = f"{where}." if where else ""
+        raise ScenarioError(src, f"{prefix}{unknown[0]}", f"unknown key; allowed keys are "
+                            f"{', '.join(sorted(allowed))}")
+
+
+def _vec3(v: Any, src: str, where: str) -> np.ndarray:
+    try:
+        a = np.asarray(v, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(src, where, "expected three numbers") from exc
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ScenarioError(src, where, f"expected three finite numbers, got {v!r}")
+    return a
+
+
+def _unit(v: Any, src: str, where: str) -> np.ndarray:
+    a = _vec3(v, src, where)
+    n = np.linalg.norm(a)
+    if n < 1e-12:
+        raise ScenarioError(src, where, "direction must not be zero")
+    return a / n
+
+
+def _registration(reg: Any, src: str) -> np.ndarray:
+    if reg is None:
+        return np.eye(4)
+    mat = reg.get("matrix") if isinstance(reg, dict) else reg
+    try:
+        m = np.asarray(mat, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(src, "registration", "expected a 4x4 matrix") from exc
+    if m.shape != (4, 4) or not np.all(np.isfinite(m)) or not np.allclose(m[3], [0, 0, 0, 1]):
+        raise ScenarioError(src, "registration.matrix", "expected a 4x4 homogeneous matrix "
+                            "(rows; translation in mm; last row 0 0 0 1)")
+    r = m[:3, :3]
+    if not np.allclose(r.T @ r, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+        raise ScenarioError(src, "registration.matrix", "rotation part must be a proper "
+                            "rotation (orthonormal, det +1)")
+    out = m.copy()
+    out[:3, 3] *= 1e-3
+    return out
+
+
+def _label_map_specs(spec: Any, src: str, base_dir: Path) -> dict[str, dict]:
+    if not isinstance(spec, dict):
+        raise ScenarioError(src, "label_maps", "expected a mapping name -> {file, label_table}")
+    out = {}
+    for name, d in spec.items():
+        if isinstance(d, str):
+            d = {"file": d}
+        if not isinstance(d, dict) or "file" not in d:
+            raise ScenarioError(src, f"label_maps.{name}", "expected {file: PATH}")
+        out[str(name)] = {"file": base_dir / str(d["file"]),
+                          "label_table": (base_dir / str(d["label_table"]))
+                          if d.get("label_table") else None}
+    return out
+
+
+def _load_label_map(name: str, spec: dict, src: str):
+    from tacter_ctrl.anatomy import io_volume
+
+    path = Path(spec["file"])
+    lower = path.name.lower()
+    if lower.endswith(".nrrd"):
+        return io_volume.read_seg_nrrd(path)
+    if lower.endswith(".nii") or lower.endswith(".nii.gz"):
+        return io_volume.read_nifti_labels(path, spec["label_table"])
+    raise ScenarioError(src, f"label_maps.{name}.file", f"unsupported label map {path.name}: "
+                        "use .seg.nrrd, .nrrd, .nii or .nii.gz")
+
+
+def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_maps):
+    from tacter_ctrl.anatomy import io_mesh, io_volume
+
+    has_mesh = "mesh" in sd
+    has_map = "label_map" in sd
+    if has_mesh == has_map:
+        raise ScenarioError(src, where, f"structure {sd['name']!r} needs exactly one of 'mesh' "
+                            "or 'label_map' (+ 'label' or 'segment')")
+    space = sd.get("space")
+    if space is not None and str(space).upper() not in ("RAS", "LPS"):
+        raise ScenarioError(src, f"{where}.space", f"unknown space {space!r}: use RAS or LPS")
+    if has_mesh:
+        path = base_dir / str(sd["mesh"])
+        v, f, _ = io_mesh.read_mesh(path, convention=coords,
+                                    default_space=str(space).upper() if space else None)
+        return v, f, str(path)
+    mname = str(sd["label_map"])
+    if mname not in label_maps:
+        raise ScenarioError(src, f"{where}.label_map", f"label map {mname!r} is not declared "
+                            "under label_maps")
+    if mname not in loaded_maps:
+        loaded_maps[mname] = _load_label_map(mname, label_maps[mname], src)
+    vol = loaded_maps[mname]
+    if "label" in sd:
+        layer, value = 0, int(sd["label"])
+        if "segment" in sd:
+            raise ScenarioError(src, where, "give 'label' or 'segment', not both")
+    elif "segment" in sd:
+        seg = str(sd["segment"])
+        if seg not in vol.segments:
+            have = ", ".join(vol.segments) or "none (add a label table or use label: N)"
+            raise ScenarioError(vol.source, "", f"no segment {seg!r} (structure "
+                                f"{sd['name']!r}); segments: {have}")
+        layer, value = vol.segments[seg]
+    else:
+        raise ScenarioError(src, where, "a label-map structure needs 'label' or 'segment'")
+    v, f = io_volume.label_surface(vol, layer, value)
+    if vol.space != coords:
+        v = v @ io_mesh.LPS_TO_RAS
+    return v, f, f"{vol.source}#{value}"
+
+
+def _make_structure(name, role, margin, verts, faces, origin, sd, src, where) -> Structure:
+    import trimesh
+
+    mesh = trimesh.Trimesh(verts, faces, process=True)
+    if role != "target_region":
+        if not mesh.is_watertight:
+            raise ScenarioError(origin, "", f"{role} mesh {name!r} is not watertight (has holes "
+                                "or non-manifold edges): close it (e.g. Slicer 'Fill holes' / "
+                                "meshfix) so that inside and outside are defined")
+        if mesh.volume < 0:
+            mesh.invert()
+        if mesh.volume <= 0:
+            raise ScenarioError(origin, "", f"mesh {name!r} encloses no volume")
+    color = sd.get("color")
+    if color is not None:
+        color = _color(color, src, f"{where}.color")
+    snomed = sd.get("snomed")
+    return Structure(name=name, role=role, margin=margin, vertices=_ro(mesh.vertices),
+                     faces=np.array(mesh.faces, dtype=np.int64), source=origin,
+                     snomed=str(snomed) if snomed is not None else None, color=color)
+
+
+def _color(c: Any, src: str, where: str) -> tuple[float, float, float]:
+    if isinstance(c, str) and c.startswith("#") and len(c) == 7:
+        return tuple(int(c[i:i + 2], 16) / 255.0 for i in (1, 3, 5))
+    try:
+        a = np.asarray(c, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(src, where, "colour must be '#rrggbb' or [r, g, b]") from exc
+    if a.shape != (3,) or np.any(a < 0):
+        raise ScenarioError(src, where, "colour must be '#rrggbb' or [r, g, b]")
+    if a.max() > 1:
+        a = a / 255.0
+    return tuple(float(x) for x in a)
+
+
+def _check_extent(structures: list[Structure], units: str, src: str) -> None:
+    lo = np.min([s.vertices.min(0) for s in structures], axis=0)
+    hi = np.max([s.vertices.max(0) for s in structures], axis=0)
+    extent_mm = float(np.max(hi - lo)) * 1e3
+    in_file = extent_mm / (UNIT_SCALE[units] * 1e3)
+    low, high = SCENE_EXTENT_MM
+    if extent_mm < low:
+        guess = ("the files look like metres: set 'units: m'" if in_file < 1.0
+                 else "check the file unit")
+        raise ScenarioError(src, "units", f"the scene is {in_file:.4g} {units} across, far "
+                            f"smaller than a head ({low:g}-{high:g} mm): {guess}")
+    if extent_mm > high:
+        guess = ("the files look like millimetres: set 'units: mm'" if units == "m"
+                 else "check the file unit (micrometres?) or the registration")
+        raise ScenarioError(src, "units", f"the scene is {in_file:.4g} {units} across "
+                            f"({extent_mm:.4g} mm), larger than a head: {guess}")
+
+
+def _entry(e: Any, src: str) -> Entry:
+    if not isinstance(e, dict):
+        raise ScenarioError(src, "entry", "expected a mapping with point_mm, direction, "
+                            "roll_reference, insertion_mm")
+    _check_keys(e, _ENTRY_KEYS, src, "entry")
+    for k in ("point_mm", "direction", "roll_reference"):
+        if k not in e:
+            raise ScenarioError(src, f"entry.{k}", "required key is missing")
+    point = _vec3(e["point_mm"], src, "entry.point_mm") * 1e-3
+    z = _unit(e["direction"], src, "entry.direction")
+    r = _vec3(e["roll_reference"], src, "entry.roll_reference")
+    r = r - np.dot(r, z) * z
+    if np.linalg.norm(r) < 1e-6:
+        raise ScenarioError(src, "entry.roll_reference", "must not be parallel to the "
+                            "insertion direction")
+    r /= np.linalg.norm(r)
+    ins = e.get("insertion_mm", [0.0, 45.0])
+    try:
+        ins = np.asarray(ins, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ScenarioError(src, "entry.insertion_mm", "expected [min, max]") from exc
+    if ins.shape != (2,) or not np.all(np.isfinite(ins)) or ins[1] < ins[0]:
+        raise ScenarioError(src, "entry.insertion_mm", "expected [min, max] with max >= min")
+    return Entry(_ro(point), _ro(z), _ro(r), _ro(ins * 1e-3))
+
+
+def _targets(raw: Any, src: str) -> list[Target]:
+    if not isinstance(raw, list):
+        raise ScenarioError(src, "targets", "expected a list of targets")
+    out, seen = [], set()
+    for i, td in enumerate(raw):
+        where = f"targets[{i}]"
+        if not isinstance(td, dict):
+            raise ScenarioError(src, where, "expected a mapping")
+        _check_keys(td, _TARGET_KEYS, src, where)
+        name = td.get("name")
+        if not name or name in seen:
+            raise ScenarioError(src, f"{where}.name", "targets need unique names")
+        seen.add(name)
+        if "point_mm" not in td:
+            raise ScenarioError(src, f"{where}.point_mm", "required key is missing")
+        p = _vec3(td["point_mm"], src, f"{where}.point_mm") * 1e-3
+        a = td.get("approach")
+        a = _ro(_unit(a, src, f"{where}.approach")) if a is not None else None
+        reachable = bool(td.get("reachable", True))
+        reason = td.get("reason")
+        if not reachable and not reason:
+            raise ScenarioError(src, f"{where}.reason", "an unreachable target must say why")
+        out.append(Target(str(name), _ro(p), a, reachable, str(reason) if reason else None))
+    return out
+
+
+def _check_points(scenario: Scenario, bounds: np.ndarray, src: str) -> None:
+    tol = 1e-3
+    lo, hi = bounds[0] - tol, bounds[1] + tol
+    crit = scenario.with_role("critical")
+    named = [(f"target {t.name!r}", t.point) for t in scenario.targets]
+    named.append(("entry point", scenario.entry.point))
+    for label, p in named:
+        if np.any(p < lo) or np.any(p > hi):
+            raise ScenarioError(src, "targets" if label != "entry point" else "entry.point_mm",
+                                f"{label} at {np.round(p * 1e3, 2).tolist()} mm lies outside "
+                                f"the scene (bounds {np.round(bounds * 1e3, 1).tolist()} mm): "
+                                "check its coordinates, convention and units")
+        for s in crit:
+            if s.mesh.contains(p[None])[0]:
+                raise ScenarioError(src, "targets" if label != "entry point" else "entry",
+                                    f"{label} at {np.round(p * 1e3, 2).tolist()} mm lies inside "
+                                    f"critical structure {s.name!r}: move it out")

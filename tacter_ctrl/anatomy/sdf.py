@@ -1,0 +1,276 @@
+"""Signed-distance grids of closed meshes: build (narrow band), cache on disk, interpolate.
+
+A :class:`DistanceGrid` samples the signed distance of one structure on a regular grid
+(default spacing 0.25 mm) over a box, saturated at +-``band`` (default 5 mm): a stored
+magnitude of ``band`` means "at least band". Values are positive on the side the robot may
+occupy: OUTSIDE a solid (wall, critical, target region) and INSIDE a free-space lumen.
+
+Build: exact distances on a coarse grid (stride 4) decide which coarse cells can hold
+|d| < band (1-Lipschitz bound); only the fine nodes of those cells are computed exactly (libigl
+AABB + pseudonormal sign when installed, else trimesh), the rest are set to +-band. Grids are
+cached as ``.npz`` in ``$TACTER_CACHE_DIR`` (default ``~/.cache/tacter/sdf``) under a key made
+of the mesh content hash and the grid parameters.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+SDF_VERSION = 1
+DEFAULT_SPACING = 0.25e-3
+DEFAULT_BAND = 5e-3
+_COARSE = 4
+_CHUNK = 1_000_000
+
+
+def cache_dir() -> Path:
+    """Distance-grid cache folder: ``$TACTER_CACHE_DIR`` or ``~/.cache/tacter/sdf``."""
+    env = os.environ.get("TACTER_CACHE_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "tacter" / "sdf"
+
+
+@dataclass(frozen=True, eq=False)
+class DistanceGrid:
+    """Signed distance of one structure sampled on a regular grid.
+
+    Attributes
+    ----------
+    name : str
+        Structure name.
+    origin : (3,) float, m, anatomy frame
+        Position of node (0, 0, 0).
+    spacing : float, m
+        Node spacing (same on every axis).
+    values : (nx, ny, nz) float32, m
+        Signed distance at the nodes, positive on the allowed side, saturated at +-band.
+        Node (i, j, k) is at ``origin + spacing * (i, j, k)``.
+    band : float, m
+        Saturation magnitude.
+    positive_inside : bool
+        True for free space (inside is allowed), False for solids.
+    """
+
+    name: str
+    origin: np.ndarray
+    spacing: float
+    values: np.ndarray
+    band: float
+    positive_inside: bool
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Number of nodes per axis."""
+        return tuple(self.values.shape)
+
+    @property
+    def upper(self) -> np.ndarray:
+        """(3,) float, m: position of the last node."""
+        return self.origin + self.spacing * (np.array(self.values.shape) - 1)
+
+    @property
+    def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Node coordinates per axis, m (for e.g. ``casadi.interpolant``, with values
+        flattened in Fortran order)."""
+        return tuple(self.origin[a] + self.spacing * np.arange(self.values.shape[a])
+                     for a in range(3))
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """(n,) bool: which points (n, 3, m) lie inside the grid box."""
+        f = (np.asarray(points, float) - self.origin) / self.spacing
+        return np.all((f >= 0.0) & (f <= np.array(self.values.shape) - 1), axis=1)
+
+    def interpolate(self, points: np.ndarray, gradient: bool = False):
+        """Trilinear interpolation of the grid.
+
+        Parameters
+        ----------
+        points : (n, 3) float, m, anatomy frame
+            Points outside the box are clamped to it (check :meth:`contains` first).
+        gradient : bool
+            Also return the gradient of the trilinear interpolant.
+
+        Returns
+        -------
+        d : (n,) float, m
+        grad : (n, 3) float, only when ``gradient``
+        """
+        p = np.asarray(points, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ValueError(f"points must have shape (n, 3), got {p.shape}")
+        shape = np.array(self.values.shape)
+        f = (p - self.origin) * (1.0 / self.spacing)
+        np.clip(f, 0.0, shape - 1, out=f)
+        i0 = np.minimum(f.astype(np.intp), shape - 2)
+        t = f - i0
+        v = self.values
+        sx, sy = shape[1] * shape[2], shape[2]
+        base = i0[:, 0] * sx + i0[:, 1] * sy + i0[:, 2]
+        flat = v.reshape(-1)
+        c000 = flat[base]
+        c001 = flat[base + 1]
+        c010 = flat[base + sy]
+        c011 = flat[base + sy + 1]
+        c100 = flat[base + sx]
+        c101 = flat[base + sx + 1]
+        c110 = flat[base + sx + sy]
+        c111 = flat[base + sx + sy + 1]
+        tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
+        c00 = c000 + (c001 - c000) * tz
+        c01 = c010 + (c011 - c010) * tz
+        c10 = c100 + (c101 - c100) * tz
+        c11 = c110 + (c111 - c110) * tz
+        c0 = c00 + (c01 - c00) * ty
+        c1 = c10 + (c11 - c10) * ty
+        d = c0 + (c1 - c0) * tx
+        if not gradient:
+            return d
+        gx = c1 - c0
+        gy = (c01 - c00) * (1 - tx) + (c11 - c10) * tx
+        gz0 = (c001 - c000) * (1 - ty) + (c011 - c010) * ty
+        gz1 = (c101 - c100) * (1 - ty) + (c111 - c110) * ty
+        gz = gz0 * (1 - tx) + gz1 * tx
+        grad = np.stack([gx, gy, gz], axis=1) * (1.0 / self.spacing)
+        return d, grad
+
+
+def exact_signed_distance(vertices: np.ndarray, faces: np.ndarray,
+                          points: np.ndarray) -> np.ndarray:
+    """Exact signed distance, positive OUTSIDE the closed mesh, m.
+
+    Uses libigl (AABB tree, pseudonormal sign) when installed, else trimesh.
+
+    Parameters
+    ----------
+    vertices : (v, 3) float, m;  faces : (f, 3) int;  points : (n, 3) float, m
+    """
+    points = np.ascontiguousarray(points, dtype=float)
+    out = np.empty(len(points))
+    try:
+        import igl
+    except ImportError:  # optional accelerator: fall back to trimesh
+        igl = None
+    if igl is not None:
+        v = np.ascontiguousarray(vertices, dtype=float)
+        f = np.ascontiguousarray(faces, dtype=np.int64)
+        for a in range(0, len(points), _CHUNK):
+            out[a:a + _CHUNK] = igl.signed_distance(points[a:a + _CHUNK], v, f)[0]
+        return out
+    import trimesh
+
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    for a in range(0, len(points), _CHUNK):
+        out[a:a + _CHUNK] = -trimesh.proximity.signed_distance(mesh, points[a:a + _CHUNK])
+    return out
+
+
+def grid_box(lo: np.ndarray, hi: np.ndarray, spacing: float) -> tuple[np.ndarray, tuple]:
+    """Origin and node counts of the grid covering [lo, hi]; counts are 4k + 1."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    cells = np.maximum(np.ceil((hi - lo) / spacing / _COARSE - 1e-9).astype(int), 1) * _COARSE
+    return lo.copy(), tuple(int(c) + 1 for c in cells)
+
+
+def build_grid(name: str, vertices: np.ndarray, faces: np.ndarray, lo: np.ndarray,
+               hi: np.ndarray, *, positive_inside: bool, spacing: float = DEFAULT_SPACING,
+               band: float = DEFAULT_BAND) -> DistanceGrid:
+    """Build the narrow-band distance grid of a closed mesh over the box [lo, hi] (m)."""
+    origin, shape = grid_box(lo, hi, spacing)
+    shape_a = np.array(shape)
+    sign = -1.0 if positive_inside else 1.0
+    # 1. coarse nodes (stride 4), exact
+    cshape = (shape_a - 1) // _COARSE + 1
+    cidx = np.stack(np.meshgrid(*[np.arange(n) for n in cshape], indexing="ij"), -1)
+    cpts = origin + (cidx.reshape(-1, 3) * (_COARSE * spacing))
+    cd = exact_signed_distance(vertices, faces, cpts).reshape(tuple(cshape))
+    # 2. coarse cells that may hold |d| < band (Lipschitz: |d| >= min corner |d| - half diag)
+    a = np.abs(cd)
+    cmin = a[:-1, :-1, :-1]
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                cmin = np.minimum(cmin, a[dx:dx + cshape[0] - 1, dy:dy + cshape[1] - 1,
+                                          dz:dz + cshape[2] - 1])
+    half_diag = _COARSE * spacing * np.sqrt(3.0) / 2.0
+    active = cmin - half_diag <= band
+    # 3. fine nodes: saturated everywhere, sign from the nearest coarse node
+    near = [np.minimum((np.arange(n) + _COARSE // 2) // _COARSE, cn - 1)
+            for n, cn in zip(shape, cshape, strict=True)]
+    csign = np.where(cd[np.ix_(*near)] < 0, -1.0, 1.0).astype(np.float32)
+    values = (sign * band) * csign
+    # 4. exact values at the nodes of active cells
+    rep = np.repeat(np.repeat(np.repeat(active, _COARSE, 0), _COARSE, 1), _COARSE, 2)
+    mask = np.zeros(shape, dtype=bool)
+    m = rep.shape
+    for dx in (0, 1):
+        for dy in (0, 1):
+            for dz in (0, 1):
+                mask[dx:dx + m[0], dy:dy + m[1], dz:dz + m[2]] |= rep
+    idx = np.nonzero(mask)
+    if len(idx[0]):
+        pts = origin + spacing * np.stack(idx, axis=1)
+        d = exact_signed_distance(vertices, faces, pts)
+        values[idx] = np.clip(sign * d, -band, band)
+    return DistanceGrid(name, origin, float(spacing), values.astype(np.float32), float(band),
+                        bool(positive_inside))
+
+
+def grid_key(content_hash: str, lo: np.ndarray, hi: np.ndarray, spacing: float, band: float,
+             positive_inside: bool) -> str:
+    """Cache key: mesh content hash + grid parameters + format version."""
+    h = hashlib.sha256()
+    h.update(content_hash.encode())
+    h.update(np.round(np.concatenate([lo, hi]) / spacing * 1e3).astype("<i8").tobytes())
+    h.update(repr((round(spacing, 12), round(band, 12), positive_inside, SDF_VERSION)).encode())
+    return h.hexdigest()[:32]
+
+
+def cached_grid(name: str, vertices: np.ndarray, faces: np.ndarray, content_hash: str,
+                lo: np.ndarray, hi: np.ndarray, *, positive_inside: bool,
+                spacing: float = DEFAULT_SPACING, band: float = DEFAULT_BAND,
+                cache: Path | str | None | bool = None) -> tuple[DistanceGrid, bool]:
+    """Load the grid from the cache or build and store it.
+
+    Parameters
+    ----------
+    cache : Path, str, None or False
+        Folder; ``None`` means :func:`cache_dir`; ``False`` disables caching.
+
+    Returns
+    -------
+    grid : DistanceGrid
+    hit : bool
+        True when it came from the cache.
+    """
+    key = grid_key(content_hash, lo, hi, spacing, band, positive_inside)
+    path = None
+    if cache is not False:
+        folder = Path(cache) if cache is not None else cache_dir()
+        path = folder / f"{key}.npz"
+        if path.is_file():
+            try:
+                with np.load(path) as z:
+                    grid = DistanceGrid(name, z["origin"], float(z["spacing"]),
+                                        z["values"].astype(np.float32), float(z["band"]),
+                                        bool(z["positive_inside"]))
+                return grid, True
+            except (OSError, ValueError, KeyError):
+                pass  # corrupt cache entry: rebuild and overwrite
+    grid = build_grid(name, vertices, faces, lo, hi, positive_inside=positive_inside,
+                      spacing=spacing, band=band)
+    if path is not None:
+        from tacter_ctrl.anatomy.io_mesh import atomic_write_bytes
+
+        buf = io.BytesIO()
+        np.savez(buf, origin=grid.origin, spacing=grid.spacing, values=grid.values,
+                 band=grid.band, positive_inside=grid.positive_inside)
+        try:
+            atomic_write_bytes(path, buf.getvalue())
+        except OSError:
+            pass  # read-only cache: keep the grid in memory only
+    return grid, False
