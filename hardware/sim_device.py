@@ -43,6 +43,9 @@ class SensorErrors:
     offset: float = 0.003
 
 
+DEFAULT_SENSOR_ERRORS = SensorErrors()
+
+
 class SimDevice:
     """Simulated rig electronics and mechanics, in device units.
 
@@ -58,7 +61,7 @@ class SimDevice:
     """
 
     def __init__(self, cfg: RigConfig, plant, *, seed: int = 0, dt: float = 1e-3,
-                 sensor_errors: SensorErrors = SensorErrors(),
+                 sensor_errors: SensorErrors = DEFAULT_SENSOR_ERRORS,
                  heartbeat_timeout: float | None = None,
                  initial_positions: dict[str, float] | None = None):
         if not dt > 0:
@@ -241,7 +244,6 @@ class SimDevice:
                         text="no host heartbeat: holding")
         self._motors(dt)
         self._drive_and_sensors(dt)
-        self.frame_seq += 1
 
     def _motors(self, dt: float) -> None:
         enc = self.counts.astype(float)
@@ -311,8 +313,9 @@ class SimDevice:
         return flags
 
     def frame(self) -> protocol.Frame:
-        """The present sensor frame, in wire units."""
-        return protocol.Frame(int(round(self.t * 1e6)), self.frame_seq & 0xFFFFFFFF,
+        """The present sensor frame, in wire units (each call is a new frame: seq + 1)."""
+        self.frame_seq = (self.frame_seq + 1) & 0xFFFFFFFF
+        return protocol.Frame(int(round(self.t * 1e6)), self.frame_seq,
                               self.command_id, int(self.state), self.limit_flags(),
                               self.fault_flags, tuple(int(c) for c in self.counts),
                               tuple(float(s) for s in self.signals))

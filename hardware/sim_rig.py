@@ -28,7 +28,7 @@ from hardware.interfaces import Rig
 from hardware.plants import ModelPlant, StiffnessPlant, TruthPerturbation
 from hardware.protocol import AxisMode
 from hardware.rig_config import RigConfig, rig_config
-from hardware.sim_device import SensorErrors, SimDevice
+from hardware.sim_device import DEFAULT_SENSOR_ERRORS, SensorErrors, SimDevice
 
 
 def make_plant(robot, truth: str = "model", perturbation: TruthPerturbation | None = None,
@@ -65,7 +65,7 @@ class SimulatedRig(Rig):
     def __init__(self, robot, cfg: RigConfig | None = None, *, truth: str = "model",
                  perturbation: TruthPerturbation | None = None, seed: int = 0,
                  dt: float = 1e-3, gravity=None, model_rate_hz: float = 100.0,
-                 sensor_errors: SensorErrors = SensorErrors(), realtime: bool = False,
+                 sensor_errors: SensorErrors = DEFAULT_SENSOR_ERRORS, realtime: bool = False,
                  initial_positions: dict[str, float] | None = None, plant=None,
                  log=None, policy: str | None = None, pose_history_s: float = 5.0):
         super().__init__(cfg if cfg is not None else rig_config(robot), log=log, policy=policy)
