@@ -61,7 +61,8 @@ class Rig(abc.ABC):
         self._latched: FaultEvent | None = None
         self._connected = False
         self._next_command_id = 1
-        self._lock = threading.RLock()
+        self._lock = threading.RLock()      # serialises commands (may wait for the device)
+        self._ev_lock = threading.RLock()   # events, latch and safety state (never waits)
 
     # -- implementation hooks ---------------------------------------------------------------
     @abc.abstractmethod
@@ -191,10 +192,12 @@ class Rig(abc.ABC):
             frame = self._latest()
             if frame.state == DeviceState.ESTOP:
                 raise RigFault("rig is in estop; call clear_faults() to re-arm")
-            try:
-                applied = self.safety.check_command(modes, values, frame.positions, frame.t)
-            finally:
-                self._take_events(self.safety.drain())
+            with self._ev_lock:
+                try:
+                    applied = self.safety.check_command(modes, values, frame.positions,
+                                                        frame.t)
+                finally:
+                    self._take_events(self.safety.drain())
             cid = self._next_command_id
             self._next_command_id += 1
             self._send_setpoint(cid, modes, applied)
@@ -209,7 +212,8 @@ class Rig(abc.ABC):
         self._require()
         with self._lock:
             self._send_stop()
-            self.safety.hold(self._latest().positions)
+            with self._ev_lock:
+                self.safety.hold(self._latest().positions)
             self._log_simple("stop")
 
     def estop(self, reason: int = 0) -> None:
@@ -217,7 +221,8 @@ class Rig(abc.ABC):
         self._require()
         with self._lock:
             self._send_estop(reason)
-            self.safety.hold(self._latest().positions)
+            with self._ev_lock:
+                self.safety.hold(self._latest().positions)
             self._log_simple("estop")
 
     def clear_faults(self) -> None:
@@ -225,13 +230,14 @@ class Rig(abc.ABC):
         self._require()
         with self._lock:
             self._send_clear()
-            self._latched = None
-            self.safety.hold(self._latest().positions)
+            with self._ev_lock:
+                self._latched = None
+                self.safety.hold(self._latest().positions)
             self._log_simple("clear")
 
     def events(self) -> list[FaultEvent]:
         """Fault and safety events since the last call, oldest first."""
-        with self._lock:
+        with self._ev_lock:
             out = list(self._events)
             self._events.clear()
             return out
@@ -252,7 +258,7 @@ class Rig(abc.ABC):
         """Queue events, log them, and hold + latch on a FAULT (or worse)."""
         if not events:
             return
-        with self._lock:
+        with self._ev_lock:
             for ev in events:
                 self._events.append(ev)
                 if self.recorder is not None:
@@ -267,7 +273,8 @@ class Rig(abc.ABC):
         """Run the frame checks and log the frame (implementations call this per frame)."""
         if self.recorder is not None:
             self.recorder.frame(frame)
-        self._take_events(self.safety.check_frame(frame))
+        with self._ev_lock:
+            self._take_events(self.safety.check_frame(frame))
 
 
 class Tracker(abc.ABC):

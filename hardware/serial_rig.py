@@ -237,7 +237,7 @@ class SerialRig(Rig):
                             message=f"no frame from the device for {age * 1e3:.0f} ms; host "
                                     "sent STOP", value=age, limit=self.frame_timeout,
                             source="host")
-            with self._lock:
+            with self._ev_lock:
                 self._events.append(ev)
                 if self.recorder is not None:
                     self.recorder.event(ev)

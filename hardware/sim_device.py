@@ -138,8 +138,11 @@ class SimDevice:
                                           float(value), text[:protocol.MAX_TEXT]))
 
     def _hold_here(self) -> None:
+        """Hold where each axis comes to rest decelerating at the acceleration limit."""
         self.modes[:] = AxisMode.POSITION
-        self.targets = self.counts.astype(float)
+        rest = self.x + self.v_ref * np.abs(self.v_ref) / (2 * self.amax)
+        rest = np.clip(rest, self._lo, self._hi)
+        self.targets = np.rint(rest * self.cpm)
 
     def pop_faults(self) -> list[protocol.Fault]:
         out, self.faults = self.faults, []
