@@ -1,0 +1,25 @@
+"""Test tolerances of the model, each with its reason. SI units."""
+
+#: Closed form vs shooting without load (issue 2: 1 um). Both are exact for piecewise
+#: constant strain (CF4 integrates constant twists exactly), so the real gap is round-off.
+CLOSED_FORM_VS_SHOOTING_M = 1e-6
+
+#: Elastica tip vs Bisshopp & Drucker / elliptic integrals, fraction of the length
+#: (issue 2: 1e-4 L). CF4 at 1 mm steps on a 100 mm rod is far below this.
+ELASTICA_REL = 1e-4
+
+#: Independent solve_bvp (Rucker & Webster's explicit form, collocation at tol 1e-8) vs the
+#: shooting solver with tip load: 1 um covers the collocation tolerance and the strain
+#: solve's truncated fixed point (error ~ (lambda r^2 / EI)^k of a second-order term).
+BVP_AGREEMENT_M = 1e-6
+
+#: AD Jacobian vs central finite differences (step 1e-6 of the input's scale):
+#: truncation O(h^2) plus round-off / h, relative to the column norm.
+JACOBIAN_FD_REL = 1e-4
+
+#: Small-load cantilever vs P L^3 / 3 E I: the geometric nonlinearity at P L^2 / EI = 1e-3
+#: is ~1e-4 relative; shear and extension are negligible with the stiff section used.
+LINEAR_BEAM_REL = 5e-4
+
+#: Section properties vs a 4000 x 4000 midpoint quadrature of the cross-section.
+SECTION_QUADRATURE_REL = 2e-3
