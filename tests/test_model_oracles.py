@@ -192,3 +192,19 @@ def test_ad_jacobian_matches_finite_differences(loaded):
         assert np.linalg.norm(jac.orientation[:, k] - dw) <= JACOBIAN_FD_REL * wn + 1e-7, name
         sn = max(np.linalg.norm(jac.strokes[:, k]), 1e-9)
         assert np.linalg.norm(jac.strokes[:, k] - ds) <= JACOBIAN_FD_REL * sn + 1e-9, name
+
+
+@pytest.mark.parametrize("n_tubes", [1, 2, 3])
+def test_symbolic_closed_form_matches_numeric(n_tubes):
+    robot = stack(n_tubes)
+    model = TactModel(robot)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        act = random_actuation(robot, rng)
+        fk = model.solve(act)
+        f = model.closed_form_function(model.topology(act), nodes=True)
+        p, rot, strokes, pts = (np.asarray(a) for a in f(pack(act)))
+        assert np.allclose(p.ravel(), fk.tip_position, atol=1e-12)
+        assert np.allclose(rot, fk.tip_rotation, atol=1e-12)
+        assert np.allclose(strokes.ravel(), fk.tendon_strokes, atol=1e-12)
+        assert np.allclose(pts.T, fk.backbone, atol=1e-12)

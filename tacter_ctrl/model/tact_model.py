@@ -31,6 +31,7 @@ from tacter_ctrl.model.shooting import (
     moment_scale,
 )
 from tacter_ctrl.model.stack import event_positions, stack_constants
+from tacter_ctrl.model.symbolic import closed_form_function
 from tacter_ctrl.robot import Robot
 
 #: Newton tolerance on the scaled moment residual. 1e-10 of the characteristic tendon
@@ -61,6 +62,7 @@ class TactModel:
         self._functions: dict[tuple, ShootingFunctions] = {}
         self._topologies: dict[tuple, Topology] = {}
         self._plans: dict[tuple, ClosedFormPlan] = {}
+        self._cf_functions: dict[tuple, object] = {}
         tt = self.constants.tendon_tube
         self._same_tube = (tt[:, None] == tt[None, :]).astype(float)
         self.m_scale = moment_scale(self.constants,
@@ -116,6 +118,19 @@ class TactModel:
             self._functions[topo.key] = fn
         else:
             fn.upgrade()
+        return fn
+
+    def closed_form_function(self, topo: Topology, nodes: bool = False):
+        """CasADi ``f(q) -> (p_tip, R_tip, strokes[, P 3 x n])`` of the closed form (cached).
+
+        Exact without external load; the graph IK and planners differentiate (see
+        :mod:`tacter_ctrl.model.symbolic`).
+        """
+        key = (topo.key, nodes)
+        fn = self._cf_functions.get(key)
+        if fn is None:
+            fn = closed_form_function(self.constants, topo, nodes)
+            self._cf_functions[key] = fn
         return fn
 
     def wait_compiled(self, act: Actuation) -> bool:
