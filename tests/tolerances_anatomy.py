@@ -1,0 +1,23 @@
+"""Tolerances of the anatomy tests, each with its reason."""
+
+import math
+
+# Grid spacing used in the tests, m (the issue asks for <= 0.25 mm where the robot travels).
+SPACING = 0.25e-3
+# Trilinear interpolation of an exact 1-Lipschitz distance at the cell's nodes is off by at
+# most the weighted distance to the corners, <= half the voxel diagonal (acceptance criterion).
+GRID_VS_EXACT = 0.5 * math.sqrt(3.0) * SPACING
+# Grid values are stored as float32 metres: 1e-7 m of rounding on top of the bound above.
+FLOAT32 = 1e-7
+# Round-trip of mesh coordinates through binary STL/PLY (float32 in mm): 1e-4 mm is ~ulp
+# at 100 mm; expressed in metres.
+MESH_ROUNDTRIP = 1e-7
+# Marching cubes on a voxel mask places the surface within half a voxel of the true boundary;
+# label-map round trips use 1 mm voxels, so geometry matches within 0.6 mm.
+MARCHING_CUBES = 0.6e-3
+# Central finite-difference step for gradient checks (m) and the agreement required: the
+# trilinear interpolant is piecewise smooth, away from cell faces the FD is exact to ~1e-6.
+FD_STEP = 1e-6
+FD_GRADIENT = 1e-3
+# Minimum grid throughput the issue asks for (points per second, one structure).
+GRID_POINTS_PER_S = 1e6
