@@ -71,7 +71,7 @@ def ca_strokes(c: StackConstants, translations, tensions, lengths, n_tubes: int)
     termination's arc length in s >= 0), the tube inside the rigid shaft (s < 0) is shortened
     by its own tendons' compression, and the wire stretches by lambda (free + routed) / (E A).
     """
-    l0 = c.lengths[0]
+    l0 = float(c.lengths[0])
     tips = []
     acc = l0
     for k in range(n_tubes):
@@ -82,13 +82,13 @@ def ca_strokes(c: StackConstants, translations, tensions, lengths, n_tubes: int)
     out = []
     for j in range(len(c.tendon_tube)):
         i = int(c.tendon_tube[j])
-        base = tips[i] - c.lengths[i]
-        end = base + c.tendon_end[j]
+        base = tips[i] - float(c.lengths[i])
+        end = base + float(c.tendon_end[j])
         routed = fmax(end, 0.0)
         shaft = fmax(fmax(-base, 0.0) - fmax(-end, 0.0), 0.0)
         own = sum(tensions[k] for k in range(len(c.tendon_tube)) if c.tendon_tube[k] == i)
-        comp = shaft * own * c.axial_compliance[i]
-        stretch = tensions[j] * c.wire_compliance[j] * (c.free_length[j] + c.tendon_end[j])
+        comp = shaft * own * float(c.axial_compliance[i])
+        stretch = tensions[j] * float(c.wire_compliance[j] * (c.free_length[j] + c.tendon_end[j]))
         out.append(routed - lengths[j] + comp + stretch)
     return out
 

@@ -70,8 +70,8 @@ class RegionValues:
 
 def event_positions(topo: Topology, translations):
     """Positions of the topology's region ends (numpy or CasADi, by the input type)."""
-    return [topo.events[r.end].offset + sum(c * translations[k] for k, c in
-                                            enumerate(topo.events[r.end].coeffs) if c)
+    return [float(topo.events[r.end].offset) + sum(float(c) * translations[k] for k, c in
+                                                   enumerate(topo.events[r.end].coeffs) if c)
             for r in topo.regions]
 
 
