@@ -78,7 +78,8 @@ def ca_strokes(c: StackConstants, translations, tensions, lengths, n_tubes: int)
         if k > 0:
             acc = acc + translations[k]
         tips.append(acc)
-    fmax = ca.fmax if isinstance(lengths, ca.MX | ca.SX) else np.maximum
+    symbolic = any(isinstance(a, ca.MX | ca.SX) for a in (lengths, translations, tensions))
+    fmax = ca.fmax if symbolic else np.maximum
     out = []
     for j in range(len(c.tendon_tube)):
         i = int(c.tendon_tube[j])
