@@ -45,7 +45,7 @@ class TruthPerturbation:
     tendon_offset_scale: tuple[tuple[str, float], ...] = (("outer", 0.96), ("inner_left", 1.06),
                                                           ("inner_right", 0.94))
     base_roll: float = math.radians(1.5)
-    base_tilt: tuple[float, float] = (math.radians(0.8), math.radians(-0.6))
+    base_tilt: tuple[float, float] = (math.radians(1.3), math.radians(-1.0))
     base_offset: tuple[float, float, float] = (0.3e-3, -0.2e-3, 0.4e-3)
 
     @classmethod

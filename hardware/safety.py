@@ -176,7 +176,8 @@ class SafetySupervisor:
 
     # -- frames ---------------------------------------------------------------------------
     def check_frame(self, frame: RigFrame) -> list[FaultEvent]:
-        """Check one frame; return the new events (also queued for :meth:`drain`)."""
+        """Check one frame; return its new events (the caller takes them; :meth:`drain`
+        returns only events of :meth:`check_command`)."""
         start = len(self._pending)
         t = frame.t
         sf = self.cfg.safety
@@ -203,7 +204,9 @@ class SafetySupervisor:
             self._check_slack(k, name, t, frame.positions[i], T, sf)
         if frame.state == DeviceState.ACTIVE:
             self._check_stall(frame, sf)
-        return self._pending[start:]
+        new = self._pending[start:]
+        del self._pending[start:]          # handed to the caller, not again by drain()
+        return new
 
     def _check_stall(self, frame: RigFrame, sf) -> None:
         t = frame.t

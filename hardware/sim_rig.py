@@ -50,7 +50,7 @@ class SimulatedRig(Rig):
     cfg : RigConfig or None — default ``rig_config(robot)``.
     truth : ``"model"`` (default) or ``"stiffness"``; ignored when ``plant`` is given.
     perturbation : TruthPerturbation or None — default: inner E 30 % low, outer E 8 % high,
-        tendon offsets 4-6 % off, base 1.5 deg roll, ~1 deg tilt, 0.5 mm offset.
+        tendon offsets 4-6 % off, base 1.5 deg roll, 1.6 deg tilt, 0.5 mm offset.
     seed : int — sensor noise and calibration errors.
     dt : s — simulation step (1 ms).
     gravity : (3,) m/s^2 in the base frame, or None (no load).
@@ -122,17 +122,25 @@ class SimulatedRig(Rig):
                     (int(round(v * cpm)) if m == AxisMode.POSITION else int(round(v * cpm)))
                     for m, v in zip(modes, values, strict=True)]
         self.device.setpoint(command_id, [int(m) for m in modes], dev_vals)
+        self._refresh()
         self._take_device_faults()
 
     def _send_stop(self) -> None:
         self.device.stop()
+        self._refresh()
 
     def _send_estop(self, reason: int) -> None:
         self.device.estop(reason)
+        self._refresh()
         self._take_device_faults()
 
     def _send_clear(self) -> None:
         self.device.clear()
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """New frame at the same time after a state change (the device answers at once)."""
+        self._frame = rig_frame_from_wire(self.device.frame(), self.cfg)
 
     def now(self) -> float:
         return self.device.t if self.device is not None else 0.0
