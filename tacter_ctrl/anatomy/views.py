@@ -125,13 +125,16 @@ let cy=Math.cos(yaw),sy=Math.sin(yaw),cp=Math.cos(pitch),sp=Math.sin(pitch);
 let X=cy*x-sy*y,Y=sy*x+cy*y;let Z=z;let Y2=cp*Y-sp*Z,Z2=sp*Y+cp*Z;
 let s=zoom*Math.min(W,H)/D.size;return [W/2+s*X,H/2-s*Z2,Y2];}
 function dr(){g.fillStyle='#fff';g.fillRect(0,0,W,H);let tris=[];
-for(const m of D.meshes){const P=m.v.map(pr);for(const f of m.f){const a=P[f[0]],b=P[f[1]],d=P[f[2]];
+for(const m of D.meshes){const P=m.v.map(pr);for(const f of m.f){
+const a=P[f[0]],b=P[f[1]],d=P[f[2]];
 const nx=(b[0]-a[0])*(d[1]-a[1])-(b[1]-a[1])*(d[0]-a[0]);
 tris.push([(a[2]+b[2]+d[2])/3,a,b,d,m,nx]);}}
-tris.sort((p,q)=>q[0]-p[0]);for(const t of tris){const m=t[4];g.beginPath();g.moveTo(t[1][0],t[1][1]);
+tris.sort((p,q)=>q[0]-p[0]);for(const t of tris){const m=t[4];g.beginPath();
+g.moveTo(t[1][0],t[1][1]);
 g.lineTo(t[2][0],t[2][1]);g.lineTo(t[3][0],t[3][1]);g.closePath();
 if(m.wire){g.strokeStyle='rgba('+m.c.join(',')+',0.25)';g.stroke();}else{
-const k=0.45+0.55*Math.min(1,Math.abs(t[5])/200);g.fillStyle='rgb('+m.c.map(x=>Math.round(x*k)).join(',')+')';
+const k=0.45+0.55*Math.min(1,Math.abs(t[5])/200);
+g.fillStyle='rgb('+m.c.map(x=>Math.round(x*k)).join(',')+')';
 g.fill();}}
 for(const p of D.points){const q=pr(p.x);g.fillStyle=p.col;g.fillRect(q[0]-3,q[1]-3,6,6);
 g.fillText(p.name,q[0]+5,q[1]-5);}}
