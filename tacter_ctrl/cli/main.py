@@ -44,6 +44,9 @@ def main(argv: list[str] | None = None) -> int:
     except TacterError as exc:
         print(f"tacter {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # output piped into head & co.
+        sys.stderr.close()
+        return 0
     except KeyboardInterrupt:
         print(f"tacter {args.command}: interrupted", file=sys.stderr)
         return 130

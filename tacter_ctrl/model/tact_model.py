@@ -332,14 +332,16 @@ class TactModel:
         return TipJacobian(dpos, omega, dy[12:], self.input_names, fk)
 
     # ------------------------------------------------------------------ strokes -> tensions
-    def solve_strokes(self, strokes, act: Actuation, tol: float = 1e-9,
+    def solve_strokes(self, strokes, act: Actuation, commanded=None, tol: float = 1e-9,
                       max_iter: int = 30) -> tuple[np.ndarray, FKResult]:
         """Tensions that produce the commanded strokes (slack tendons carry zero tension).
 
         Parameters
         ----------
         strokes : (n_t,) float, m — commanded actuator strokes.
-        act : Actuation — the other inputs (its tensions are the starting guess).
+        act : Actuation — the other inputs; its tensions are the start, and stay fixed for
+            tendons that are not commanded.
+        commanded : (n_t,) bool, optional — which tendons are stroke-commanded (default all).
 
         Returns
         -------
@@ -347,12 +349,16 @@ class TactModel:
         fk : FKResult at those tensions.
 
         Solves the complementarity problem tension >= 0, stroke(tension) >= command, one of
-        them tight per tendon, by Newton on the active set. Without load the stroke map is
-        linear in the tensions and one step is exact.
+        them tight per tendon (a slack tendon is longer than its path), by Newton on the
+        active set. Without load the stroke map is linear in the tensions: one step is exact.
         """
         cmd = np.asarray(strokes, dtype=float)
         if cmd.shape != (self.n_t,) or not np.all(np.isfinite(cmd)):
             raise InputError(f"strokes: expected {self.n_t} finite values, got {cmd.tolist()}")
+        sel = np.ones(self.n_t, bool) if commanded is None else np.asarray(commanded, bool)
+        if sel.shape != (self.n_t,):
+            raise InputError(f"commanded: expected {self.n_t} flags")
+        idx = np.flatnonzero(sel)
         lam = np.maximum(np.asarray(act.tensions, dtype=float), 0.0)
         fk = None
         for _ in range(max_iter):
@@ -363,14 +369,17 @@ class TactModel:
             else:
                 fk = self.solve(act_k, nodes=False)
                 C = self._stroke_matrix(act_k)
-            a = fk.tendon_strokes - C @ lam - cmd
-            new = _solve_lcp(C, a)
-            if new is None:
+            Cs = C[np.ix_(idx, idx)]
+            a = fk.tendon_strokes[idx] - Cs @ lam[idx] - cmd[idx]
+            sub = _solve_lcp(Cs, a)
+            if sub is None:
                 raise SolverError("no tension set produces these strokes (stroke map not "
                                   "monotone here); check the commanded strokes")
-            done = np.max(np.abs(new - lam)) <= tol * max(1.0, np.max(np.abs(new)))
+            new = lam.copy()
+            new[idx] = sub
+            done = np.max(np.abs(new - lam), initial=0.0) <= tol * max(1.0, np.max(np.abs(new)))
             lam = new
-            if done and (not act.has_load or fk is not None):
+            if done:
                 break
         fk = self.solve(act.replace(tensions=lam), warm_start=fk)
         return lam, fk
