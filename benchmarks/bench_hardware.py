@@ -104,7 +104,7 @@ def steps_per_second(truth: str, gravity=None, steps: int = 2000, repeats: int =
 
 def main() -> int:
     os.environ.setdefault("MPLBACKEND", "Agg")
-    print("hardware benchmark (medians; machine: %d cores)" % os.cpu_count())
+    print(f"hardware benchmark (medians; machine: {os.cpu_count()} cores)")
     echo = pty_echo_rtt()
     rtts, rate, bad = serial_rig()
     e, r = statistics.median(echo), statistics.median(rtts)

@@ -141,6 +141,8 @@ class SimulatedRig(Rig):
     def _refresh(self) -> None:
         """New frame at the same time after a state change (the device answers at once)."""
         self._frame = rig_frame_from_wire(self.device.frame(), self.cfg)
+        if self.recorder is not None:
+            self.recorder.frame(self._frame)
 
     def now(self) -> float:
         return self.device.t if self.device is not None else 0.0

@@ -34,8 +34,9 @@ def session_log(tmp_path_factory):
 def test_round_trip(session_log):
     log = read_log(session_log)
     assert log.complete and not log.torn
-    assert len(log.frames) == 601                      # connect frame + 600 steps
-    assert [f["seq"] for f in log.frames] == list(range(1, 602))
+    # connect frame + 600 steps + one frame after each state change (setpoint, stop)
+    assert len(log.frames) == 603
+    assert [f["seq"] for f in log.frames] == list(range(1, 604))
     kinds = [c["kind"] for c in log.commands]
     assert kinds[:2] == ["setpoint", "stop"]
     # the clamp shows: requested 8 mm, applied 7 mm, and a TRAVEL_LIMIT event
@@ -48,13 +49,13 @@ def test_round_trip(session_log):
 def test_cli_show_and_export(session_log, tmp_path, capsys):
     assert main(["log", "show", str(session_log), "--png-dir", str(tmp_path)]) == 0
     out = capsys.readouterr().out
-    assert "frames   601" in out and "TRAVEL_LIMIT/WARNING x1" in out
+    assert "frames   603" in out and "TRAVEL_LIMIT/WARNING x1" in out
     png = tmp_path / "session_traces.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert main(["log", "export", str(session_log), "--csv", str(tmp_path / "csv")]) == 0
     with open(tmp_path / "csv" / "frames.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 601
+    assert len(rows) == 603
     assert float(rows[-1]["position_outer_m"]) > 0
     with open(tmp_path / "csv" / "events.csv") as fh:
         assert [r["code"] for r in csv.DictReader(fh)] == ["TRAVEL_LIMIT"]

@@ -39,4 +39,14 @@ rig:                                     # actuation and sensing (parsed by hard
   max_acceleration_rpm_per_s: 400        # ASSUMPTION
   translation_travel_mm: 30
   axes: [outer, inner_left, inner_right, inner_translation]
-  tension_sensor: {gamma_deg: 52, range_n: 15, amplifier_gain: 13, lowpass_hz: 20}
+  tension_sensor: {gamma_deg: 52, range_n: 15, amplifier_gain: 13, lowpass_hz: 20,
+                   sensitivity_mv_per_n: 12.24, offset_v: 0.25, noise_mv: 2.0,   # FSS015 0.12 mV/gf; pot-trimmed baseline; RMS at the amp output (ASSUMPTION)
+                   sensors: [{axis: outer, offset_v: 0.25, gain_n_per_v: 6.2845},    # per-sensor calibration F = gain (V - offset)
+                             {axis: inner_left, offset_v: 0.25, gain_n_per_v: 6.2845},
+                             {axis: inner_right, offset_v: 0.25, gain_n_per_v: 6.2845}]}
+  frame_rate_hz: 1000                    # device sensor-frame stream
+  tendon_min_stroke_mm: -0.5             # tendon carriages may back off this far below taut zero
+  drive_train: {compliance_um_per_n: 25, backlash_um: 8, friction: 0.06, hysteresis_stroke_um: 40,
+                time_constant_ms: 15, position_gain_per_s: 25}     # simulated rig (ASSUMPTION)
+  safety: {heartbeat_timeout_ms: 200, frame_timeout_ms: 200, stall_time_ms: 300, stall_distance_um: 3,
+           stall_error_um: 20, slack_stroke_mm: 1.0, slack_tension_n: 0.05, on_violation: clamp}
