@@ -182,7 +182,8 @@ def build_functions(c: StackConstants, topo: Topology, m_scale: float,
     strokes = ca.vertcat(*strokes) if n_t else ca.MX.zeros(0)
     y = ca.vertcat(p_tip, ca.reshape(r_tip, 9, 1), strokes)
     funcs = {
-        "newton": ca.Function("tact_newton", [x, q], [resid, ca.jacobian(resid, x)]),
+        "newton": ca.Function("tact_newton", [x, q], [resid, ca.jacobian(resid, x), p_tip,
+                                                      r_tip, strokes, ell]),
         "residual": ca.Function("tact_residual", [x, q], [resid]),
         "tip": ca.Function("tact_tip", [x, q], [p_tip, r_tip, strokes, ell]),
         "jac": ca.Function("tact_jac", [x, q], [ca.jacobian(resid, x), ca.jacobian(resid, q),
@@ -199,17 +200,20 @@ def build_functions(c: StackConstants, topo: Topology, m_scale: float,
 
 @dataclass(frozen=True)
 class NewtonOutcome:
+    """Result of :func:`damped_newton`; ``tip`` holds (p_tip, R_tip, strokes, lengths) at x."""
+
     x: np.ndarray
     residual: float
     iterations: int
     converged: bool
+    tip: tuple | None = None
 
 
 def damped_newton(fn: ShootingFunctions, x0: np.ndarray, q: np.ndarray, tol: float,
                   max_iter: int = 30) -> NewtonOutcome:
     """Newton on the scaled base moment with backtracking on the residual norm."""
     x = np.array(x0, dtype=float)
-    r, jac = fn.newton(x, q)
+    r, jac, *tip = fn.newton(x, q)
     r = np.asarray(r).ravel()
     norm = float(np.max(np.abs(r)))
     it = 0
@@ -218,12 +222,12 @@ def damped_newton(fn: ShootingFunctions, x0: np.ndarray, q: np.ndarray, tol: flo
         try:
             dx = np.linalg.solve(np.asarray(jac), -r)
         except np.linalg.LinAlgError:
-            return NewtonOutcome(x, norm, it, False)
+            return NewtonOutcome(x, norm, it, False, tuple(tip))
         alpha = 1.0
         accepted = False
         while alpha > 1e-3:
             x_new = x + alpha * dx
-            r_new, jac_new = fn.newton(x_new, q)
+            r_new, jac_new, *tip_new = fn.newton(x_new, q)
             r_new = np.asarray(r_new).ravel()
             n_new = float(np.max(np.abs(r_new)))
             if np.isfinite(n_new) and n_new < norm * (1 - 1e-4 * alpha) + 1e-300:
@@ -231,6 +235,6 @@ def damped_newton(fn: ShootingFunctions, x0: np.ndarray, q: np.ndarray, tol: flo
                 break
             alpha *= 0.5
         if not accepted:
-            return NewtonOutcome(x, norm, it, False)
-        x, r, jac, norm = x_new, r_new, jac_new, n_new
-    return NewtonOutcome(x, norm, it, norm <= tol)
+            return NewtonOutcome(x, norm, it, False, tuple(tip))
+        x, r, jac, norm, tip = x_new, r_new, jac_new, n_new, tip_new
+    return NewtonOutcome(x, norm, it, norm <= tol, tuple(tip))

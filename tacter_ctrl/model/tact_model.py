@@ -268,10 +268,12 @@ class TactModel:
             raise SolverError(f"shooting did not converge (residual {res.residual:.2e} after "
                               f"{iterations} iterations with load continuation); reduce the "
                               "tip load or check the robot file's stiffness values")
-        return self._outputs(fn, act, topo, res.x, q, nodes, True, iterations, res.residual, t0)
+        return self._outputs(fn, act, topo, res.x, q, nodes, True, iterations, res.residual, t0,
+                             res.tip)
 
-    def _outputs(self, fn, act, topo, x, q, nodes, converged, iterations, residual, t0):
-        p_tip, r_tip, strokes, lengths = fn.tip(x, q)
+    def _outputs(self, fn, act, topo, x, q, nodes, converged, iterations, residual, t0,
+                 tip=None):
+        p_tip, r_tip, strokes, lengths = tip if tip is not None else fn.tip(x, q)
         if nodes:
             P, R, n, m, s = (np.asarray(a) for a in fn.nodes(x, q))
             P, n, m, s = P.T, n.T, m.T, s.ravel()
@@ -309,13 +311,14 @@ class TactModel:
         return res, total
 
     # ------------------------------------------------------------------ derivatives
-    def jacobian(self, act: Actuation, warm_start: FKResult | None = None) -> TipJacobian:
+    def jacobian(self, act: Actuation, warm_start: FKResult | None = None,
+                 nodes: bool = False) -> TipJacobian:
         """Tip pose and stroke derivatives w.r.t. every input, by AD through the solve.
 
         Uses the implicit function theorem on the shooting residual:
-        dy/dq = y_q - y_x r_x^-1 r_q.
+        dy/dq = y_q - y_x r_x^-1 r_q. ``nodes`` also computes the backbone of ``.fk``.
         """
-        fk = self.solve(act, warm_start=warm_start)
+        fk = self.solve(act, warm_start=warm_start, nodes=nodes)
         topo = self.topology(act)
         fn = self.functions(topo)
         q = pack(act)
