@@ -43,6 +43,7 @@ returned at once when it converges (controller / planner loops).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -60,6 +61,9 @@ MM = 1e3  # m -> mm for residual scaling
 
 #: Weight of the redundancy cost in the closest-point phase (mm^2 units of the error).
 CLOSEST_REG = 1e-6
+
+#: Exact Hessians of the loaded (MX, shooting) NLP cost far more than they save: L-BFGS.
+EXACT_HESSIAN_LOADED = False
 
 
 @dataclass(frozen=True)
@@ -177,6 +181,15 @@ class IKSolver:
         starts = 0
         outcomes: list[_Outcome] = []
         ws = None
+        if warm_start is None and problem.has_load:
+            # the unloaded solution is the start of the loaded problem (the load bends the
+            # robot by a fraction of the tendons' effect on TACTER)
+            unloaded = dataclasses.replace(problem, tip_force=None, tip_moment=None,
+                                           gravity=None)
+            first = self.solve(unloaded)
+            iterations += first.iterations
+            starts += first.starts
+            warm_start = first.actuation
         if warm_start is not None:
             ws = self._warm(warm_start, layout, lo, hi)
         # --- phase A from the warm start
@@ -414,7 +427,7 @@ class IKSolver:
             ubg += [np.inf] * n_clear
         opts = dict(_IPOPT)
         opts["ipopt.max_iter"] = self.options.max_iter
-        if use_mx:
+        if use_mx and not (loaded and EXACT_HESSIAN_LOADED):
             opts["ipopt.hessian_approximation"] = "limited-memory"
         prob = {"x": ca.vertcat(z, x), "p": ca.vertcat(qf, br, tgt, dvec, w), "f": f,
                 "g": ca.vertcat(*g)}
