@@ -273,7 +273,8 @@ class IKSolver:
         if hit is not None:
             return hit
         coords = layout.free_coordinates
-        inner = [k for k, c in enumerate(coords) if c.kind not in ("base_roll", "base_insertion")]
+        inner = [k for k, c in enumerate(coords)
+                 if c.kind not in ("base_roll", "base_insertion") and c.hi > c.lo]
         n_in = max(1, len(inner))
         per = max(3, int(round(self.options.table_size ** (1.0 / n_in))))
         axes = []
@@ -287,6 +288,8 @@ class IKSolver:
             grid = np.zeros((1, 0))
         n = len(grid)
         Z = np.zeros((n, len(coords)))
+        for k, c in enumerate(coords):
+            Z[:, k] = c.lo
         for j, k in enumerate(inner):
             Z[:, k] = grid[:, j]
         for k, c in enumerate(coords):  # roll / insertion sampled at 0 (or their lower bound)
