@@ -348,7 +348,7 @@ def _select(robot: Robot, coords: tuple[Coordinate, ...], names: tuple[str, ...]
             hit = [i for i, c in enumerate(coords)
                    if c.kind == "pair" and tname in c.name.split(":", 1)[1].split("/")]
         if not hit:
-            known = list(GROUPS) + [c.name for c in coords]
+            known = list(dict.fromkeys(list(GROUPS) + [c.name for c in coords]))
             raise InputError(f"free: unknown input {name!r}; known: {', '.join(known)}")
         chosen |= set(hit)
     return chosen
