@@ -91,6 +91,37 @@ def base_transform(insertion: float, roll: float) -> tuple[np.ndarray, np.ndarra
     return rot_z(roll), np.array([0.0, 0.0, insertion])
 
 
+def _cross(a, b) -> np.ndarray:
+    """Cross product of two 3-vectors (np.cross is slow for one pair)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
+                     a[0] * b[1] - a[1] * b[0]])
+
+
+def arc_nodes(v: np.ndarray, u: np.ndarray, sigma: np.ndarray):
+    """exp(sigma (v, u)) for one constant twist at many arc lengths.
+
+    v, u : (3,); sigma : (n,) -> R (n, 3, 3), p (n, 3). Uses
+    R = I + sigma a [u] + sigma^2 b [u]^2 and p = sigma v + sigma^2 b u x v
+    + sigma^3 c u x (u x v), with a, b, c the exponential's coefficients at theta = sigma |u|.
+    """
+    th2 = sigma * sigma * float(u @ u)
+    small = th2 < 1e-2
+    safe = np.where(small, 1.0, th2)
+    th = np.sqrt(safe)
+    a = np.where(small, 1 - th2 / 6 + th2**2 / 120 - th2**3 / 5040, np.sin(th) / th)
+    b = np.where(small, 0.5 - th2 / 24 + th2**2 / 720 - th2**3 / 40320, (1 - np.cos(th)) / safe)
+    c = np.where(small, 1 / 6 - th2 / 120 + th2**2 / 5040 - th2**3 / 362880,
+                 (th - np.sin(th)) / (safe * th))
+    k = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+    k2 = k @ k
+    s2 = sigma * sigma
+    rot = np.eye(3) + (sigma * a)[:, None, None] * k + (s2 * b)[:, None, None] * k2
+    w1 = _cross(u, v)
+    w2 = _cross(u, w1)
+    pos = (sigma[:, None] * v + (s2 * b)[:, None] * w1 + (s2 * sigma * c)[:, None] * w2)
+    return rot, pos
+
+
 class ClosedFormPlan:
     """Everything of the closed form that depends only on the topology and tube rotations.
 
@@ -135,7 +166,7 @@ class ClosedFormPlan:
         for i in range(self.n_regions):
             if nodes:
                 f = self.fractions[i] * length[i]
-                nr, npos = se3_exp(np.outer(f, v[i]), np.outer(f, u[i]))
+                nr, npos = arc_nodes(v[i], u[i], f)
                 Rs.append(rot @ nr)
                 P.append(pos + npos @ rot.T)
                 S.append(starts[i] + f)
