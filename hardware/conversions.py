@@ -101,7 +101,7 @@ def rig_frame_from_wire(msg, cfg: RigConfig, host_time: float = float("nan")):
         state = DeviceState.FAULT
     return RigFrame(
         t=msg.device_time_us * 1e-6, seq=msg.frame_seq, axes=cfg.axis_names, counts=counts,
-        positions=counts / cfg.counts_per_meter, signals=signals, forces=forces,
+        positions=counts / cfg.axis_counts_per_unit, signals=signals, forces=forces,
         tensions=force_to_tension(forces, cfg.tension_sensor.gamma),
         sensor_axes=tuple(s.axis for s in cfg.tension_sensor.sensors), state=state,
         limit_flags=msg.limit_flags, fault_flags=msg.fault_flags, command_id=msg.command_id,
@@ -125,7 +125,8 @@ def fault_event_from_wire(msg, cfg: RigConfig, source: str = "device"):
         else None
     value = float(msg.value)
     if code in (FaultCode.TRAVEL_LIMIT, FaultCode.SPEED_LIMIT, FaultCode.STALL):
-        value /= cfg.counts_per_meter
+        cpu = cfg.axis_counts_per_unit
+        value /= cpu[msg.axis] if msg.axis < len(cpu) else cfg.counts_per_meter
     elif code == FaultCode.HOST_WATCHDOG:
         value *= 1e-3
     text = msg.text or code.name.lower().replace("_", " ")

@@ -150,9 +150,14 @@ class StiffnessPlant:
     def tensions(self, strokes, translations, t: float) -> np.ndarray:
         return self.k * np.maximum(np.asarray(strokes, dtype=float), 0.0)
 
-    def tip_pose(self, tensions, translations) -> tuple[np.ndarray, np.ndarray]:
+    def set_base(self, insertion: float, roll: float) -> None:
+        """Base-stage pose (m, rad) for the following calls."""
+        self.base = (float(insertion), float(roll))
+
+    def tip_pose(self, tensions, translations, base=None) -> tuple[np.ndarray, np.ndarray]:
         """Planar piecewise-constant curvature (x-z plane): each tube's exposed part bends by
-        sum(T r sin) / EI of its tendons. (3,) m, (3, 3)."""
+        sum(T r sin) / EI of its tendons; then the base stage (insertion along z, roll about
+        z; ``base`` = (m, rad), default the last :meth:`set_base`). (3,) m, (3, 3)."""
         p = np.zeros(3)
         R = np.eye(3)
         i_t = 0
@@ -173,6 +178,11 @@ class StiffnessPlant:
             c, s = math.cos(th), math.sin(th)
             p = p + R @ dp
             R = R @ np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
+        ins, roll = base if base is not None else getattr(self, "base", (0.0, 0.0))
+        c, s = math.cos(roll), math.sin(roll)
+        Rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+        p = Rz @ p + np.array([0.0, 0.0, ins])
+        R = Rz @ R
         Rb, pb = self.perturbation.base_transform()
         return Rb @ p + pb, Rb @ R
 
@@ -215,12 +225,16 @@ class ModelPlant:
         self.base_insertion = 0.0
         self.base_roll = 0.0
 
-    def _act(self, translations, tensions=None):
+    def set_base(self, insertion: float, roll: float) -> None:
+        """Base-stage pose (m, rad): the true base follows the rig's base axes."""
+        self.base_insertion, self.base_roll = float(insertion), float(roll)
+
+    def _act(self, translations, tensions=None, base=None):
         names = self.true_robot.tendon_names
         tens = None if tensions is None else dict(zip(names, map(float, tensions), strict=True))
+        ins, roll = base if base is not None else (self.base_insertion, self.base_roll)
         return self.model.actuation(tensions=tens, translations=dict(translations),
-                                    base_insertion=self.base_insertion,
-                                    base_roll=self.base_roll, gravity=self.gravity)
+                                    base_insertion=ins, base_roll=roll, gravity=self.gravity)
 
     def _affine_at(self, key: tuple) -> tuple[np.ndarray, np.ndarray]:
         hit = self._cache.get(key)
@@ -285,8 +299,10 @@ class ModelPlant:
         slope = self._slope if self._slope is not None else np.zeros(self.n_t)
         return np.maximum(T_last + slope * (cmd - s_last), 0.0)
 
-    def tip_pose(self, tensions, translations) -> tuple[np.ndarray, np.ndarray]:
-        """True tip (position (3,) m, rotation (3, 3)) in the nominal base frame."""
-        res = self.model.solve(self._act(translations, tensions), nodes=False)
+    def tip_pose(self, tensions, translations, base=None) -> tuple[np.ndarray, np.ndarray]:
+        """True tip (position (3,) m, rotation (3, 3)) in the nominal base frame (at zero
+        insertion); ``base`` = (insertion m, roll rad) of the base stage (default: the last
+        :meth:`set_base`)."""
+        res = self.model.solve(self._act(translations, tensions, base), nodes=False)
         Rb, pb = self.perturbation.base_transform()
         return Rb @ np.asarray(res.tip_position) + pb, Rb @ np.asarray(res.tip_rotation)

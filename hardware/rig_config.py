@@ -10,7 +10,10 @@ V); this module is the one place that parses it. Keys (``*`` = required)::
       motor_max_speed_rpm*: 100            # output shaft
       max_acceleration_rpm_per_s*: 400     # output shaft
       translation_travel_mm*: 30
-      axes*: [outer, inner_left, inner_right, inner_translation]
+      axes*: [outer, inner_left, inner_right, inner_translation, base_insertion, base_roll]
+      base_stage: {insertion_travel_mm: [0, 40], insertion_lead_mm: 2.0,      # base-stage axes
+                   insertion_max_speed_mm_per_s: 5, roll_range_deg: [-90, 90],
+                   roll_counts_per_deg: 100, roll_max_speed_deg_per_s: 20}
       frame_rate_hz: 1000                  # sensor-frame stream of the device
       tendon_min_stroke_mm: -0.5           # how far a tendon axis may go below its taut zero
       tension_sensor*:
@@ -30,9 +33,11 @@ V); this module is the one place that parses it. Keys (``*`` = required)::
                collapse_window_ms: 50, collapse_min_n: 0.5, on_violation: clamp}
 
 An axis named like a tendon of the robot drives that tendon's stroke; an axis named
-``<tube>_translation`` translates that tube. Per-sensor ``offset_v`` / ``gain_n_per_v`` are
-the calibration: ``F = gain_n_per_v * (signal_v - offset_v)``; when absent they follow from
-``sensitivity_mv_per_n`` and ``amplifier_gain``.
+``<tube>_translation`` translates that tube; ``base_insertion`` (linear, m) and ``base_roll``
+(rotary, rad) drive the base stage, scaled by ``base_stage`` (their own encoder scale, speed and
+acceleration; an axis's unit is m, or rad for ``base_roll``). Per-sensor ``offset_v`` /
+``gain_n_per_v`` are the calibration: ``F = gain_n_per_v * (signal_v - offset_v)``; when absent
+they follow from ``sensitivity_mv_per_n`` and ``amplifier_gain``.
 """
 
 from __future__ import annotations
@@ -46,12 +51,16 @@ from hardware.errors import RigConfigError
 
 AXIS_TENDON = "tendon"
 AXIS_TRANSLATION = "translation"
+AXIS_BASE_INSERTION = "base_insertion"
+AXIS_BASE_ROLL = "base_roll"
 _TRANSLATION_SUFFIX = "_translation"
 
 _TOP_REQUIRED = {"gear_ratio", "encoder_counts_per_motor_rev", "lead_screw_pitch_mm",
                  "motor_max_speed_rpm", "max_acceleration_rpm_per_s", "translation_travel_mm",
                  "axes", "tension_sensor"}
-_TOP_OPTIONAL = {"frame_rate_hz", "tendon_min_stroke_mm", "drive_train", "safety"}
+_TOP_OPTIONAL = {"frame_rate_hz", "tendon_min_stroke_mm", "drive_train", "safety", "base_stage"}
+_BASE_KEYS = {"insertion_travel_mm", "insertion_lead_mm", "insertion_max_speed_mm_per_s",
+              "roll_range_deg", "roll_counts_per_deg", "roll_max_speed_deg_per_s"}
 _SENSOR_REQUIRED = {"gamma_deg", "range_n", "amplifier_gain", "lowpass_hz"}
 _SENSOR_OPTIONAL = {"sensitivity_mv_per_n", "offset_v", "noise_mv", "sensors"}
 _DRIVE_KEYS = {"compliance_um_per_n", "backlash_um", "friction", "hysteresis_stroke_um",
@@ -110,10 +119,14 @@ class TensionSensorConfig:
 
 @dataclass(frozen=True)
 class AxisConfig:
-    """One actuated axis. ``kind`` is ``"tendon"`` (stroke) or ``"translation"``.
+    """One actuated axis. ``kind`` is ``"tendon"`` (stroke), ``"translation"``,
+    ``"base_insertion"`` (m) or ``"base_roll"`` (rad).
 
-    target : tendon or tube name it drives; min, max : travel limits, m;
-    max_tension : N (tendon axes; inf for translation).
+    target : tendon or tube name it drives (the kind for base axes); min, max : travel limits,
+    m (rad for base_roll); max_tension : N (tendon axes; inf otherwise);
+    counts_per_unit : encoder counts per m (per rad), None: the rig's ``counts_per_meter``;
+    max_speed : m/s (rad/s), None: the rig's; max_acceleration : m/s^2 (rad/s^2), None: the
+    rig's.
     """
 
     name: str
@@ -122,6 +135,9 @@ class AxisConfig:
     min: float
     max: float
     max_tension: float = math.inf
+    counts_per_unit: float | None = None
+    max_speed: float | None = None
+    max_acceleration: float | None = None
 
 
 @dataclass(frozen=True)
@@ -200,6 +216,27 @@ class RigConfig:
     def counts_per_meter(self) -> float:
         """Encoder counts per metre of carriage travel (5.958e6; 0.168 um per count)."""
         return self.counts_per_output_rev / self.lead
+
+    @property
+    def axis_counts_per_unit(self):
+        """(n_axes,) float: encoder counts per axis unit (m, or rad for base_roll)."""
+        import numpy as np
+
+        return np.array([a.counts_per_unit or self.counts_per_meter for a in self.axes])
+
+    @property
+    def axis_max_speed(self):
+        """(n_axes,) float: speed limit per axis, m/s (rad/s)."""
+        import numpy as np
+
+        return np.array([a.max_speed or self.max_speed for a in self.axes])
+
+    @property
+    def axis_max_acceleration(self):
+        """(n_axes,) float: acceleration limit per axis, m/s^2 (rad/s^2)."""
+        import numpy as np
+
+        return np.array([a.max_acceleration or self.max_acceleration for a in self.axes])
 
     def axis_index(self, name: str) -> int:
         """Index of axis ``name``; KeyError naming the known axes otherwise."""
@@ -285,9 +322,13 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
         raise RigConfigError("axes", "must be a non-empty list of axis names", source)
     if len(set(axes_raw)) != len(axes_raw):
         raise RigConfigError("axes", "axis names must be unique", source)
+    base = _base_stage(d.get("base_stage", {}), rpm_s / rpm, cpr * gear, source)
     axes = []
     for name in axes_raw:
-        axes.append(_axis(name, robot, travel, min_stroke, source))
+        if name in base:
+            axes.append(base[name])
+        else:
+            axes.append(_axis(name, robot, travel, min_stroke, source))
 
     ts = _keys(d["tension_sensor"], "tension_sensor.", _SENSOR_REQUIRED, _SENSOR_OPTIONAL,
                source)
@@ -377,6 +418,45 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
         max_speed=rpm / 60.0 * lead, max_acceleration=rpm_s / 60.0 * lead,
         translation_travel=travel, axes=tuple(axes), tension_sensor=tension, drive_train=drive,
         safety=safety, frame_rate=rate, tendon_min_stroke=min_stroke)
+
+
+def _base_stage(raw, accel_per_speed: float, counts_per_turn: float,
+                source: str) -> dict[str, AxisConfig]:
+    """Axis configs of the base stage (``base_insertion``, ``base_roll``) from ``base_stage``.
+
+    Defaults: insertion 0..40 mm on a 2 mm lead screw with the tendon drive's motor (counts per
+    turn), 5 mm/s; roll -90..90 deg at 100 counts per degree, 20 deg/s. Acceleration keeps
+    the tendon drive's ratio to speed.
+    """
+    w = "base_stage."
+    b = _keys(raw, w, set(), _BASE_KEYS, source)
+
+    def pair(key, default):
+        v = b.get(key, default)
+        if not isinstance(v, list | tuple) or len(v) != 2 or \
+                not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v) or \
+                not v[0] < v[1]:
+            raise RigConfigError(f"{w}{key}", f"must be [min, max] with min < max, got {v!r}",
+                                 source)
+        return float(v[0]), float(v[1])
+
+    lo, hi = pair("insertion_travel_mm", [0.0, 40.0])
+    lead = _num(b, "insertion_lead_mm", w, 2.0, positive=True, source=source) * 1e-3
+    v_ins = _num(b, "insertion_max_speed_mm_per_s", w, 5.0, positive=True, source=source) * 1e-3
+    rlo, rhi = pair("roll_range_deg", [-90.0, 90.0])
+    cpd = _num(b, "roll_counts_per_deg", w, 100.0, positive=True, source=source)
+    v_roll = math.radians(_num(b, "roll_max_speed_deg_per_s", w, 20.0, positive=True,
+                               source=source))
+    cpm = counts_per_turn / lead            # the tendon drive's motor on the stage lead screw
+    return {
+        AXIS_BASE_INSERTION: AxisConfig(AXIS_BASE_INSERTION, AXIS_BASE_INSERTION,
+                                        AXIS_BASE_INSERTION, lo * 1e-3, hi * 1e-3,
+                                        counts_per_unit=cpm, max_speed=v_ins,
+                                        max_acceleration=accel_per_speed * v_ins),
+        AXIS_BASE_ROLL: AxisConfig(AXIS_BASE_ROLL, AXIS_BASE_ROLL, AXIS_BASE_ROLL,
+                                   math.radians(rlo), math.radians(rhi),
+                                   counts_per_unit=cpd * 180.0 / math.pi, max_speed=v_roll,
+                                   max_acceleration=accel_per_speed * v_roll)}
 
 
 def _axis(name: str, robot, travel: float, min_stroke: float, source: str) -> AxisConfig:

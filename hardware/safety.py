@@ -76,6 +76,7 @@ class SafetySupervisor:
         n = len(cfg.axes)
         self._lo = np.array([a.min for a in cfg.axes])
         self._hi = np.array([a.max for a in cfg.axes])
+        self._vmax_axis = cfg.axis_max_speed
         self._vmax = cfg.max_speed
         self._sensor_axes = cfg.sensor_axes
         self._ceiling = np.array([cfg.tension_ceiling(cfg.axes[i].name)
@@ -153,13 +154,13 @@ class SafetySupervisor:
                         raise SafetyViolation(ev.message, ev)
                     out[i] = lim
             else:
-                if abs(v) > self._vmax:
-                    lim = math.copysign(self._vmax, v)
+                vmax = self._vmax_axis[i]
+                if abs(v) > vmax:
+                    lim = math.copysign(vmax, v)
                     verb = "refused" if self.policy == "refuse" else "clamped"
                     ev = self._event(t, FaultCode.SPEED_LIMIT, Severity.WARNING,
                                      f"{ax.name}: speed {v * 1e3:.3f} mm/s beyond "
-                                     f"{self._vmax * 1e3:.3f} mm/s, {verb}", ax.name, v,
-                                     self._vmax)
+                                     f"{vmax * 1e3:.3f} mm/s, {verb}", ax.name, v, vmax)
                     if self.policy == "refuse":
                         raise SafetyViolation(ev.message, ev)
                     out[i] = lim
@@ -218,7 +219,7 @@ class SafetySupervisor:
                 demand = math.isfinite(target) and abs(err) > sf.stall_error
                 direction = math.copysign(1.0, err)
             else:
-                demand = abs(target) > 0.05 * self._vmax
+                demand = abs(target) > 0.05 * self._vmax_axis[i]
                 direction = math.copysign(1.0, target)
             if demand:
                 at_limit = (frame.at_upper_limit(i) if direction > 0

@@ -265,9 +265,9 @@ class SerialRig(Rig):
         return self._frame
 
     def _send_setpoint(self, command_id, modes, values) -> None:
-        cpm = self.cfg.counts_per_meter
-        vals = tuple(0 if m == AxisMode.KEEP else int(round(float(v) * cpm))
-                     for m, v in zip(modes, values, strict=True))
+        cpu = self.cfg.axis_counts_per_unit
+        vals = tuple(0 if m == AxisMode.KEEP else int(round(float(v) * c))
+                     for m, v, c in zip(modes, values, cpu, strict=True))
         seq = self._write(protocol.Setpoint(command_id, tuple(int(m) for m in modes), vals))
         ack = self._wait_ack(seq)
         if ack.status == AckStatus.REJECTED_STATE:

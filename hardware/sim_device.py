@@ -26,7 +26,13 @@ import numpy as np
 
 from hardware import protocol
 from hardware.protocol import AckStatus, AxisMode, DeviceState, FaultCode, Severity
-from hardware.rig_config import AXIS_TENDON, AXIS_TRANSLATION, RigConfig
+from hardware.rig_config import (
+    AXIS_BASE_INSERTION,
+    AXIS_BASE_ROLL,
+    AXIS_TENDON,
+    AXIS_TRANSLATION,
+    RigConfig,
+)
 
 ADC_RAIL_V = 3.3
 FW_VERSION = (0, 1, 0)
@@ -72,7 +78,7 @@ class SimDevice:
         self.rng = np.random.default_rng(seed)
         n = len(cfg.axes)
         self.n_axes = n
-        self.cpm = cfg.counts_per_meter
+        self.cpm = cfg.axis_counts_per_unit          # (n_axes,) counts per m (per rad)
         self.t = 0.0
         self.frame_seq = 0
         self.command_id = 0
@@ -94,12 +100,16 @@ class SimDevice:
         dtc = cfg.drive_train
         self.kp = dtc.position_gain
         self.tau = dtc.time_constant
-        self.vmax = cfg.max_speed
-        self.amax = cfg.max_acceleration
+        self.vmax = cfg.axis_max_speed               # (n_axes,)
+        self.amax = cfg.axis_max_acceleration
         # tendon axes and their plant index
         self.tendon_axes = [i for i, a in enumerate(cfg.axes) if a.kind == AXIS_TENDON]
         self.translation_axes = [i for i, a in enumerate(cfg.axes)
                                  if a.kind == AXIS_TRANSLATION]
+        kinds = [a.kind for a in cfg.axes]
+        self._base_ins = kinds.index(AXIS_BASE_INSERTION) if AXIS_BASE_INSERTION in kinds \
+            else None
+        self._base_roll = kinds.index(AXIS_BASE_ROLL) if AXIS_BASE_ROLL in kinds else None
         names = list(plant.tendon_names)
         self._plant_index = [names.index(cfg.axes[i].target) for i in self.tendon_axes]
         nt = len(names)
@@ -178,16 +188,16 @@ class SimDevice:
                 continue
             v = float(v)
             if m == AxisMode.POSITION:
-                lo, hi = self._lo[i] * self.cpm, self._hi[i] * self.cpm
+                lo, hi = self._lo[i] * self.cpm[i], self._hi[i] * self.cpm[i]
                 if v < math.floor(lo) or v > math.ceil(hi):
                     self._fault(FaultCode.TRAVEL_LIMIT, Severity.WARNING, i, v,
                                 f"axis {i} setpoint clamped to travel")
                     v = min(max(v, lo), hi)
                     status = AckStatus.REJECTED_LIMIT
-            elif abs(v) > vmax_c + 1:
+            elif abs(v) > vmax_c[i] + 1:
                 self._fault(FaultCode.SPEED_LIMIT, Severity.WARNING, i, v,
                             f"axis {i} velocity clamped")
-                v = math.copysign(vmax_c, v)
+                v = math.copysign(vmax_c[i], v)
                 status = AckStatus.REJECTED_LIMIT
             self.modes[i] = m
             self.targets[i] = v
@@ -298,9 +308,17 @@ class SimDevice:
         for k, pi in enumerate(self._plant_index):
             strokes[pi] = self.play[k] - comp * self.T_robot[pi]
         trans = {self.cfg.axes[i].target: float(self.x[i]) for i in self.translation_axes}
+        if hasattr(self.plant, "set_base"):
+            self.plant.set_base(*self.base_pose())
         T = self.plant.tensions(strokes, trans, self.t)
         T = np.where(self.snapped, 0.0, T)
         self.T_robot = T
+
+    def base_pose(self) -> tuple[float, float]:
+        """(base insertion m, base roll rad) of the base-stage axes (0 where absent)."""
+        ins = float(self.x[self._base_ins]) if self._base_ins is not None else 0.0
+        roll = float(self.x[self._base_roll]) if self._base_roll is not None else 0.0
+        return ins, roll
 
     # -- output -----------------------------------------------------------------------------
     def limit_flags(self) -> int:

@@ -117,10 +117,9 @@ class SimulatedRig(Rig):
         return self._frame
 
     def _send_setpoint(self, command_id, modes, values) -> None:
-        cpm = self.cfg.counts_per_meter
-        dev_vals = [0 if m == AxisMode.KEEP else
-                    (int(round(v * cpm)) if m == AxisMode.POSITION else int(round(v * cpm)))
-                    for m, v in zip(modes, values, strict=True)]
+        cpu = self.cfg.axis_counts_per_unit
+        dev_vals = [0 if m == AxisMode.KEEP else int(round(v * c))
+                    for m, v, c in zip(modes, values, cpu, strict=True)]
         self.device.setpoint(command_id, [int(m) for m in modes], dev_vals)
         self._refresh()
         self._take_device_faults()
@@ -169,7 +168,7 @@ class SimulatedRig(Rig):
         self._frame = rig_frame_from_wire(d.frame(), self.cfg)
         trans = {self.cfg.axes[i].target: float(d.x[i]) for i in d.translation_axes}
         self._hist_t.append(d.t)
-        self._hist.append((d.T_robot.copy(), trans))
+        self._hist.append((d.T_robot.copy(), trans, d.base_pose()))
         if len(self._hist_t) > self._hist_len:
             self._hist_t.popleft()
             self._hist.popleft()
@@ -211,7 +210,7 @@ class SimulatedRig(Rig):
         key = int(round(self._hist_t[k] / self.dt))
         hit = self._pose_cache.get(key)
         if hit is None:
-            T, trans = self._hist[k]
-            hit = self.plant.tip_pose(T, trans)
+            T, trans, base = self._hist[k]
+            hit = self.plant.tip_pose(T, trans, base)
             self._pose_cache[key] = hit
         return hit[0].copy(), hit[1].copy()

@@ -86,7 +86,8 @@ def test_speeds_and_axes(cfg, robot):
     # 100 rpm output x 0.6 mm = 1.0 mm/s; 400 rpm/s -> 4 mm/s^2
     assert cfg.max_speed == pytest.approx(1.0e-3, rel=CONVERSION_REL)
     assert cfg.max_acceleration == pytest.approx(4.0e-3, rel=CONVERSION_REL)
-    assert cfg.axis_names == ("outer", "inner_left", "inner_right", "inner_translation")
+    assert cfg.axis_names == ("outer", "inner_left", "inner_right", "inner_translation",
+                              "base_insertion", "base_roll")
     outer = cfg.axes[0]
     assert (outer.kind, outer.max, outer.max_tension) == ("tendon", 7e-3, 7.7)
     tr = cfg.axes[3]

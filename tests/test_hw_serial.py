@@ -186,7 +186,8 @@ class ScriptedDevice:
                 for seq, msg in self.decoder.feed(data):
                     self.messages.append((seq, msg))
                     if isinstance(msg, protocol.Hello):
-                        self.send(protocol.Version(1, 0, 0, 1, 0, 4, 3, 1000, 200, "script"))
+                        self.send(protocol.Version(1, 0, 0, 1, 0, len(self.cfg.axes), 3, 1000, 200,
+                                                   "script"))
                     elif isinstance(msg, protocol.Setpoint):
                         self.send(protocol.Ack(0x10, seq, 0, msg.command_id))
                     elif isinstance(msg, protocol.Clear | protocol.Stop | protocol.Estop):
@@ -214,7 +215,7 @@ def test_host_bytes_exactly(robot):
         msgs = [m for _, m in dev.messages if not isinstance(m, protocol.Heartbeat)]
         assert msgs[0] == protocol.Hello(1, 0, 200, 1000)
         # 1 mm = 5958.4 counts -> 5958; -0.5 mm/s = -2979.2 counts/s -> -2979; KEEP for others
-        assert msgs[1] == protocol.Setpoint(1, (1, 0, 0, 2), (5958, 0, 0, -2979))
+        assert msgs[1] == protocol.Setpoint(1, (1, 0, 0, 2, 0, 0), (5958, 0, 0, -2979, 0, 0))
         assert isinstance(msgs[2], protocol.Stop)
         assert isinstance(msgs[-1], protocol.Stop)          # close() stops the rig
         seqs = [s for s, _ in dev.messages]

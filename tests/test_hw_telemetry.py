@@ -43,7 +43,8 @@ def test_round_trip(session_log):
     assert log.commands[0]["requested"][0] == pytest.approx(8e-3)
     assert log.commands[0]["values"][0] == pytest.approx(7e-3)
     assert [e["code"] for e in log.events] == ["TRAVEL_LIMIT"]
-    assert log.metadata["axes"] == "outer,inner_left,inner_right,inner_translation"
+    assert log.metadata["axes"] == ("outer,inner_left,inner_right,inner_translation,"
+                                    "base_insertion,base_roll")
 
 
 def test_cli_show_and_export(session_log, tmp_path, capsys):
