@@ -77,6 +77,8 @@ class IKOptions:
     table_size : int — forward-kinematics samples of the seed table (about).
     max_iter : int — IPOPT iterations per start.
     limit_tol : float — allowed violation of bounds and strokes, relative to their scale.
+    branch_gap : float, m — a signed-pair branch gets its own phase-A start only when its
+        nearest table sample is within this of the overall nearest (else it is a later start).
     """
 
     tol: float = 1e-6
@@ -84,6 +86,7 @@ class IKOptions:
     table_size: int = 3000
     max_iter: int = 150
     limit_tol: float = 1e-7
+    branch_gap: float = 2e-3
 
     def __post_init__(self):
         if not (self.tol > 0 and math.isfinite(self.tol)):
@@ -97,7 +100,8 @@ class IKOptions:
 _IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
           "ipopt.tol": 1e-10, "ipopt.constr_viol_tol": 1e-9, "ipopt.acceptable_tol": 1e-7,
           "ipopt.acceptable_constr_viol_tol": 1e-6, "ipopt.acceptable_iter": 5,
-          "ipopt.mu_strategy": "adaptive", "ipopt.bound_relax_factor": 0.0,
+          "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4,
+          "ipopt.bound_relax_factor": 0.0,
           "ipopt.honor_original_bounds": "yes"}
 
 
@@ -336,23 +340,28 @@ class IKSolver:
                 tips[:, 2] += dz - Z[:, k]
                 Z[:, k] = dz
         dist = np.linalg.norm(tips - target[None, :], axis=1)
-        order = np.argsort(dist, kind="stable")
-        pairs = layout.pairs
-        out: list[tuple[_Start, bool]] = []
+        k = min(len(dist), max(50, 10 * self.options.n_starts))
+        top = np.argpartition(dist, k - 1)[:k] if k < len(dist) else np.arange(len(dist))
+        top = top[np.argsort(dist[top], kind="stable")]
+        Zt = np.clip(Z[top], lo, hi)
+        pairs = list(layout.pairs)
+        sign = np.where(Zt[:, pairs] < 0, -1, 1) if pairs else np.ones((len(top), 0), int)
+        gap = self.options.branch_gap
+        firsts, rest = [], []
         seen: set[tuple] = set()
-        firsts = []
-        rest = []
-        for i in order[: max(50, 10 * self.options.n_starts)]:
-            z = np.clip(Z[i], lo, hi)
-            signs = tuple(1 if z[k] > 0 else (-1 if z[k] < 0 else 1) for k in pairs)
+        for row, i in enumerate(top):
+            signs = tuple(int(v) for v in sign[row])
+            st = _Start(Zt[row], signs)
             if signs not in seen:
                 seen.add(signs)
-                firsts.append(_Start(z, signs))
-            else:
-                rest.append(_Start(z, signs))
-        # a pair at exactly zero in the sample also seeds the other branch
-        out = [(s, True) for s in firsts] + [(s, False) for s in rest]
-        return out
+                # a branch whose nearest sample is far from the target (while another branch
+                # has one nearer) is unlikely to hold the cheapest exact solution: it is only
+                # tried later, as an ordinary start
+                if not firsts or dist[i] <= dist[top[0]] + gap:
+                    firsts.append(st)
+                    continue
+            rest.append(st)
+        return [(s, True) for s in firsts] + [(s, False) for s in rest]
 
     # ------------------------------------------------------------------ the NLP
     def _nlp(self, phase: str, problem: IKProblem, layout: Layout, topo) -> _Nlp:
