@@ -132,3 +132,24 @@ def test_ik_clearance_in_anatomy_frame_with_body_radius(setup):
     assert gap.min() >= 0.0005 - SDF_INTERP_M
     gap0 = np.linalg.norm(fk0.backbone - centre_b, axis=1) - RADIUS - fk0.radius
     assert gap0.min() < 0.0005 - 1e-4
+
+
+def test_ik_clearance_with_tip_load(setup):
+    """Clearance on the loaded (shooting) model: nodes of the loaded shape keep the margin."""
+    _, model, solver = setup
+    force = np.array([0.0, 0.03, 0.0])
+    act = model.actuation(tensions={"outer": 4.0, "inner_right": 3.0},
+                          translations={"inner": 0.02}, tip_force=force)
+    target = model.solve(act, nodes=False).tip_position
+    plain = solver.solve(IKProblem(target=target, tip_force=force))
+    fk0 = model.solve(plain.actuation)
+    i = 2 * len(fk0.backbone) // 3
+    centre = fk0.backbone[i] + fk0.frames[i][:, 0] * (RADIUS + 0.0005)
+    origin, h, values = sphere_grid(centre, RADIUS, centre - 0.012, centre + 0.012, 0.0005)
+    spec = ClearanceSpec(field=distance_field(values, origin, h), margin=MARGIN, stride=1)
+    res = solver.solve(IKProblem(target=target, tip_force=force, clearance=spec))
+    assert res.success, res.reason
+    fk = model.solve(res.actuation, method="shooting")
+    assert np.linalg.norm(fk.tip_position - target) <= ROUND_TRIP_M
+    assert (np.linalg.norm(fk.backbone - centre, axis=1) - RADIUS).min() >= MARGIN - SDF_INTERP_M
+    assert (np.linalg.norm(fk0.backbone - centre, axis=1) - RADIUS).min() < MARGIN - 1e-4
