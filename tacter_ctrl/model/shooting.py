@@ -18,7 +18,7 @@ from tacter_ctrl.model import codegen
 from tacter_ctrl.model.actuation import unpack_slices
 from tacter_ctrl.model.layout import Topology
 from tacter_ctrl.model.lie import ca_rot_z
-from tacter_ctrl.model.rod import build_node_wrench, build_step
+from tacter_ctrl.model.rod import build_node_wrench, build_region_start, build_step
 from tacter_ctrl.model.stack import StackConstants, ca_region_values
 
 
@@ -129,8 +129,9 @@ def build_functions(c: StackConstants, topo: Topology, m_scale: float,
     for i in range(len(regions) - 1, -1, -1):
         distal[i] = acc
         acc = acc + regions[i]["density"] * (regions[i]["end"] - regions[i]["start"])
+    start_fn = build_region_start(n_t)
     X = ca.vertcat(ca.MX.zeros(3), ca.reshape(ca.MX.eye(3), 9, 1), x * m_scale,
-                   ca.MX.zeros(n_t))
+                   ca.MX.zeros(n_t), ca.MX.zeros(6))
     states, forces, lams, kbts, kses = [X], [], [], [], []
     accum: dict[int, ca.Function] = {}
     for i, reg in enumerate(regions):
@@ -144,6 +145,10 @@ def build_functions(c: StackConstants, topo: Topology, m_scale: float,
         n_nodes = ca.repmat(n_start, 1, steps + 1) + ca.mtimes(dn, ks)
         if steps not in accum:
             accum[steps] = step.mapaccum(f"cf4_{steps}", steps)
+        # Cold strain solve where the region (stiffness, tendon set) begins.
+        vu = start_fn(ca.reshape(X[3:12], 3, 3), X[12:15], n_start, reg["kbt_inv"],
+                      reg["kse_inv"], rmat, lam_k)
+        X = ca.vertcat(X[:15 + n_t], vu)
         traj = accum[steps](X, h, n_nodes[:, :steps], dn, reg["kbt_inv"], reg["kse_inv"],
                             rmat, lam_k, ca.DM(reg["mask"]))
         X = traj[:, -1]
@@ -154,7 +159,7 @@ def build_functions(c: StackConstants, topo: Topology, m_scale: float,
         lams.append(ca.repmat(lam_k, 1, count))
         kbts.append(ca.repmat(ca.reshape(reg["kbt"], 9, 1), 1, count))
         kses.append(ca.repmat(ca.reshape(reg["kse"], 9, 1), 1, count))
-    p, mom, ell = X[0:3], X[12:15], X[15:]
+    p, mom, ell = X[0:3], X[12:15], X[15:15 + n_t]
     rot = ca.reshape(X[3:12], 3, 3)
     traj = ca.horzcat(*states)
     n_nodes = traj.size2()
