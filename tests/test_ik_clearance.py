@@ -32,10 +32,10 @@ def setup():
 
 def test_field_matches_sphere_distance_and_gradient():
     c = np.array([0.001, -0.002, 0.03])
-    origin, h, values = sphere_grid(c, RADIUS, c - 0.01, c + 0.01, 0.0005)
     # gradient error: trilinear is piecewise linear, so O(h / r) (0.5 mm / 5.5 mm here);
-    # the cubic B-spline is O(h^2 / r^2)
-    for method, grad_tol in (("linear", 0.15), ("bspline", 0.02)):
+    # the cubic B-spline is O(h^2 / r^2). The B-spline fit is slow on big grids: 1 mm grid.
+    for method, step, grad_tol in (("linear", 0.0005, 0.15), ("bspline", 0.001, 0.02)):
+        origin, h, values = sphere_grid(c, RADIUS, c - 0.01, c + 0.01, step)
         f = distance_field(values, origin, h, method=method)
         rng = np.random.default_rng(1)
         pts = c + rng.uniform(-0.008, 0.008, (50, 3))
