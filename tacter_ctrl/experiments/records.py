@@ -251,6 +251,8 @@ def load_recording(path: str | Path, robot: Robot | None = None) -> Recording:
     fT = np.array([f["tensions"] for f in log.frames])
     tt = np.array([f["t"] for f in valid])
     tp = np.array([f["position"] for f in valid], dtype=float)
+    reg = np.asarray(body.get("tracker_to_base", np.eye(4)), dtype=float)
+    tp = tp @ reg[:3, :3].T + reg[:3, 3]
     i_pos = [axes.index(a) for a in tendon_axes]
     i_ten = [sensor_axes.index(a) if a in sensor_axes else None for a in tendon_axes]
     i_tr = [None if a is None else axes.index(a) for a in trans_axes]

@@ -54,7 +54,7 @@ class ExperimentRun:
 
 class _Runner:
     def __init__(self, rig, tracker, robot: Robot, protocol: Protocol,
-                 progress: Callable[[str], None] | None):
+                 progress: Callable[[str], None] | None, tracker_to_base=None):
         from tacter_ctrl.model import TactModel
 
         self.rig, self.tracker, self.robot, self.p = rig, tracker, robot, protocol
@@ -96,6 +96,10 @@ class _Runner:
         self.stops: list[SeriesStop] = []
         self.notes: list[str] = list(protocol.notes)
         self._buf = []                 # tracker frames read so far, (t, pos, valid)
+        T = np.eye(4) if tracker_to_base is None else np.asarray(tracker_to_base, float)
+        if T.shape != (4, 4):
+            raise ExperimentError(f"tracker_to_base must be a 4x4 transform, got {T.shape}")
+        self.tracker_to_base = T
 
     # -- plumbing -------------------------------------------------------------------------------
     def _pump(self) -> None:
@@ -105,7 +109,9 @@ class _Runner:
         for f in self.tracker.read():
             if self.rig.recorder is not None and self.tracker.recorder is None:
                 self.rig.recorder.tracker(f)
-            self._buf.append((f.t, np.asarray(f.position, dtype=float), bool(f.valid)))
+            p = self.tracker_to_base[:3, :3] @ np.asarray(f.position, dtype=float) \
+                + self.tracker_to_base[:3, 3]
+            self._buf.append((f.t, p, bool(f.valid)))
         if len(self._buf) > 4000:
             self._buf = self._buf[-2000:]
 
@@ -274,11 +280,13 @@ class _Runner:
                 "robot_source": str(self.robot.source), "protocol": self.p.name,
                 "axes": self.axes, "tendon_axes": self.tendon_axes,
                 "tendon_names": list(self.tendon_names), "translation_axes": self.trans_axes,
-                "rig": type(self.rig).__name__}
+                "rig": type(self.rig).__name__,
+                "tracker_to_base": self.tracker_to_base.tolist()}
 
 
 def run_protocol(rig, tracker, robot: Robot, protocol: Protocol, log: str | Path | None = None,
-                 *, progress: Callable[[str], None] | None = None) -> ExperimentRun:
+                 *, progress: Callable[[str], None] | None = None,
+                 tracker_to_base=None) -> ExperimentRun:
     """Run ``protocol`` on a connected ``rig`` with a connected ``tracker``.
 
     Parameters
@@ -291,14 +299,20 @@ def run_protocol(rig, tracker, robot: Robot, protocol: Protocol, log: str | Path
     robot : the nominal Robot (the model compared with).
     log : path of the rig's telemetry log; the steps file is written beside it.
     progress : called with one line per series.
+    tracker_to_base : (4, 4) homogeneous transform, tracker frame -> robot base frame (from a
+        registration; default identity). The log keeps the raw samples; the steps file keeps
+        the transform, and calibration applies it again.
     """
     protocol.validate()
     if not rig.connected:
         raise ExperimentError("connect the rig before running a protocol")
-    r = _Runner(rig, tracker, robot, protocol, progress)
+    r = _Runner(rig, tracker, robot, protocol, progress, tracker_to_base)
     if rig.recorder is not None:
         rig.recorder.metadata({**{k: str(v) for k, v in r.header().items()
                                   if not isinstance(v, list)}, "experiment": protocol.name})
+    r.progress(f"protocol {protocol.name}: {len(protocol.configurations)} configurations, "
+               f"{protocol.steps} steps to {protocol.inner_max_stroke * 1e3:g} mm inner / "
+               f"{protocol.outer_max_stroke * 1e3:g} mm outer")
     t_start = rig.now()
     for i, conf in enumerate(protocol.configurations, start=1):
         r.progress(f"[{i}/{len(protocol.configurations)}] {conf.name}")

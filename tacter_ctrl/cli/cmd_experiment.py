@@ -1,0 +1,129 @@
+"""``tacter experiment --protocol paper13 [--rig sim|serial:PORT] -o DIR``: run the paper's
+validation protocol, record it, compare with the model, write the table and the plot."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "experiment", help="run a validation protocol on a rig (table + plot + log)",
+        description="Run the paper's model-validation protocol on the simulated rig or a "
+                    "serial rig with an EM tracker: step each configuration's tendons toward "
+                    "their maximum stroke (stopping at the tension ceiling), record strokes, "
+                    "tensions and the tracked tip, and compare with the nominal model. Writes "
+                    "experiment.mcap (+ _steps.json), validation_table.txt/.csv, "
+                    "tip_paths.png and summary.json to DIR.")
+    p.add_argument("--protocol", default="paper13", help="protocol name (default paper13)")
+    p.add_argument("--rig", default="sim", help="'sim' (default) or 'serial:PORT'")
+    p.add_argument("--tracker", default=None,
+                   help="'sim' (default with --rig sim) or 'ndi[:PORT]' (NDI Aurora)")
+    p.add_argument("--registration", default=None,
+                   help="JSON file with a 4x4 'tracker_to_base' matrix (m) from your "
+                        "field-generator registration (default identity)")
+    p.add_argument("--robot", default=None, help="robot file (default: the shipped TACTER)")
+    p.add_argument("--configs", default=None,
+                   help="comma-separated configuration names to run (default all)")
+    p.add_argument("--steps", type=int, default=None, help="steps to the maximum stroke")
+    p.add_argument("--no-unload", action="store_true",
+                   help="loading only (as in the paper; calibration then cannot separate "
+                        "friction)")
+    p.add_argument("--seed", type=int, default=0, help="simulated rig and tracker seed")
+    p.add_argument("--sim-dt-ms", type=float, default=2.0,
+                   help="simulated rig step, ms (default 2)")
+    p.add_argument("-o", "--out", required=True, help="output folder")
+    p.set_defaults(func=run)
+
+
+def _progress(line: str) -> None:
+    import sys
+
+    print(line, file=sys.stderr, flush=True)
+
+
+def run(args) -> int:
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from tacter_ctrl.errors import InputError
+    from tacter_ctrl.experiments.plots import plot_tip_paths
+    from tacter_ctrl.experiments.protocol import get_protocol
+    from tacter_ctrl.experiments.records import write_atomic
+    from tacter_ctrl.experiments.runner import run_protocol
+    from tacter_ctrl.experiments.table import (
+        format_stops,
+        format_table,
+        table_csv,
+        validation_table,
+    )
+    from tacter_ctrl.robot_file import load_robot
+
+    robot = load_robot(args.robot)
+    proto = get_protocol(args.protocol)
+    if args.configs:
+        proto = proto.only([c.strip() for c in args.configs.split(",") if c.strip()])
+    opts = {}
+    if args.steps is not None:
+        opts["steps"] = args.steps
+    if args.no_unload:
+        opts["unload"] = False
+    if opts:
+        proto = proto.with_options(**opts)
+    out = Path(args.out)
+    log = out / "experiment.mcap"
+    reg = None
+    if args.registration:
+        try:
+            reg = np.array(json.loads(Path(args.registration).read_text())["tracker_to_base"])
+        except (OSError, ValueError, KeyError) as exc:
+            raise InputError(f"--registration {args.registration}: needs a JSON object with "
+                             f"a 4x4 'tracker_to_base' matrix ({exc})") from None
+    if args.rig == "sim":
+        from hardware.sim_rig import SimulatedRig
+        from hardware.sim_tracker import SimulatedTracker
+
+        if not args.sim_dt_ms > 0:
+            raise InputError("--sim-dt-ms must be > 0")
+        rig = SimulatedRig(robot, seed=args.seed, dt=args.sim_dt_ms * 1e-3, log=log)
+
+        def make_tracker(r):
+            if args.tracker not in (None, "sim"):
+                raise InputError("--rig sim uses the simulated tracker (--tracker sim)")
+            return SimulatedTracker(r, seed=args.seed + 1)
+    elif args.rig.startswith("serial:"):
+        from hardware.serial_rig import SerialRig
+
+        rig = SerialRig(args.rig.split(":", 1)[1], robot, log=log)
+
+        def make_tracker(r):
+            from hardware.ndi import AuroraTracker
+
+            spec = args.tracker or "ndi"
+            if not spec.startswith("ndi"):
+                raise InputError("--rig serial:PORT needs --tracker ndi[:PORT]")
+            port = spec.split(":", 1)[1] if ":" in spec else None
+            return AuroraTracker(port)
+    else:
+        raise InputError(f"--rig {args.rig!r}: use 'sim' or 'serial:PORT'")
+    with rig:
+        tracker = make_tracker(rig)
+        with tracker:
+            res = run_protocol(rig, tracker, robot, proto, log, progress=_progress,
+                               tracker_to_base=reg)
+    table = validation_table(res.steps, proto.configurations)
+    text = "\n".join([format_table(table, paper=True), "", format_stops(res.stops), "",
+                      "Notes:", *[f"  - {n}" for n in res.notes], ""])
+    write_atomic(out / "validation_table.txt", text)
+    write_atomic(out / "validation_table.csv", table_csv(table))
+    png = plot_tip_paths(res.steps, out / "tip_paths.png")
+    summary = {"protocol": proto.name, "robot": robot.name, "log": str(log),
+               "steps_file": str(res.steps_file), "rig_time_s": res.sim_time,
+               "poses": len(res.steps), "stops": [s.to_json() for s in res.stops],
+               "table_mm": {f"{o}-{i}": {"mean": g.mean * 1e3, "max": g.max * 1e3, "poses": g.n}
+                            for (o, i), g in table.groups.items()},
+               "notes": list(res.notes)}
+    write_atomic(out / "summary.json", json.dumps(summary, indent=1))
+    print(text)
+    print(f"wrote {log}, {res.steps_file}, {out / 'validation_table.txt'}, {png}")
+    return 0
