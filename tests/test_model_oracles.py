@@ -208,3 +208,15 @@ def test_symbolic_closed_form_matches_numeric(n_tubes):
         assert np.allclose(rot, fk.tip_rotation, atol=1e-12)
         assert np.allclose(strokes.ravel(), fk.tendon_strokes, atol=1e-12)
         assert np.allclose(pts.T, fk.backbone, atol=1e-12)
+
+
+def test_closed_form_jacobian_matches_shooting_jacobian():
+    model = TactModel(load_robot())
+    act = model.actuation(tensions={"outer": 3.0, "inner_left": 2.0},
+                          translations={"inner": 0.02}, base_roll=0.4, base_insertion=0.01)
+    full = model.jacobian(act)
+    fast = model.jacobian(act, actuation_only=True)
+    n_act = model.input_names.index("tip_force:x")
+    assert np.allclose(fast.position[:, :n_act], full.position[:, :n_act], atol=1e-9)
+    assert np.allclose(fast.orientation[:, :n_act], full.orientation[:, :n_act], atol=1e-7)
+    assert np.allclose(fast.strokes[:, :n_act], full.strokes[:, :n_act], atol=1e-9)

@@ -133,6 +133,21 @@ class TactModel:
             self._cf_functions[key] = fn
         return fn
 
+    def _cf_jacobian(self, topo: Topology):
+        """CasADi q -> d[p_tip, vec R_tip, strokes]/dq of the closed form (cached)."""
+        key = (topo.key, "jac")
+        fn = self._cf_functions.get(key)
+        if fn is None:
+            import casadi as ca
+
+            f = self.closed_form_function(topo)
+            q = ca.SX.sym("q", f.size1_in(0))
+            p, rot, strokes = f(q)
+            y = ca.vertcat(p, ca.reshape(rot, 9, 1), strokes)
+            fn = ca.Function("tact_cf_jac", [q], [ca.jacobian(y, q)])
+            self._cf_functions[key] = fn
+        return fn
+
     def wait_compiled(self, act: Actuation) -> bool:
         """Block until the compiled code for ``act``'s topology is in use (False: none)."""
         return self.functions(self.topology(act)).upgrade(wait=True)
@@ -312,18 +327,26 @@ class TactModel:
 
     # ------------------------------------------------------------------ derivatives
     def jacobian(self, act: Actuation, warm_start: FKResult | None = None,
-                 nodes: bool = False) -> TipJacobian:
+                 nodes: bool = False, actuation_only: bool = False) -> TipJacobian:
         """Tip pose and stroke derivatives w.r.t. every input, by AD through the solve.
 
         Uses the implicit function theorem on the shooting residual:
         dy/dq = y_q - y_x r_x^-1 r_q. ``nodes`` also computes the backbone of ``.fk``.
+
+        ``actuation_only``: without external load, differentiate the closed form instead
+        (microseconds; exact there). The load columns (tip force, moment, gravity) are then
+        zero and must not be used; everything else is identical to the shooting Jacobian.
         """
         fk = self.solve(act, warm_start=warm_start, nodes=nodes)
         topo = self.topology(act)
-        fn = self.functions(topo)
         q = pack(act)
-        r_x, r_q, y_x, y_q = (np.asarray(a) for a in fn.jac(fk.shooting_state, q))
-        dy = y_q - y_x @ np.linalg.solve(r_x, r_q)
+        if actuation_only and not act.has_load:
+            fn = self._cf_jacobian(topo)
+            dy = np.asarray(fn(q))
+        else:
+            fn = self.functions(topo)
+            r_x, r_q, y_x, y_q = (np.asarray(a) for a in fn.jac(fk.shooting_state, q))
+            dy = y_q - y_x @ np.linalg.solve(r_x, r_q)
         dpos = dy[:3]
         dR = dy[3:12]  # vec(R) column-major
         rot = fk.tip_rotation
