@@ -233,13 +233,14 @@ class ModelPlant:
         names = self.true_robot.tendon_names
         tens = None if tensions is None else dict(zip(names, map(float, tensions), strict=True))
         ins, roll = base if base is not None else (self.base_insertion, self.base_roll)
-        return self.model.actuation(tensions=tens, translations=dict(translations),
+        return self.model.actuation(tensions=tens, translations=self._clamp(translations),
                                     base_insertion=ins, base_roll=roll, gravity=self.gravity)
 
     def _affine_at(self, key: tuple) -> tuple[np.ndarray, np.ndarray]:
         hit = self._cache.get(key)
         if hit is None:
-            trans = dict(zip(self._trans_names, (k * self.grid for k in key), strict=True))
+            trans = self._clamp(dict(zip(self._trans_names, (k * self.grid for k in key),
+                                         strict=True)))
             act = self._act(trans)
             s0 = self.model.solve(act.replace(tensions=np.zeros(self.n_t)),
                                   nodes=False).tendon_strokes
@@ -254,8 +255,17 @@ class ModelPlant:
             self.solves += self.n_t + 1
         return hit
 
+    def _clamp(self, translations) -> dict:
+        """Translations inside each tube's range (a carriage may overrun its soft travel)."""
+        out = {}
+        for name, v in translations.items():
+            lo, hi = self.true_robot.tubes[self.true_robot.tube_index(name)].translation
+            out[name] = min(max(float(v), lo), hi)
+        return out
+
     def affine(self, translations) -> tuple[np.ndarray, np.ndarray]:
         """(s0 (n_t,) m, C (n_t, n_t) m/N) of the stroke map at these translations."""
+        translations = self._clamp(translations)
         self._trans_names = tuple(sorted(translations))
         g = [translations[n] / self.grid for n in self._trans_names]
         lo = [math.floor(x) for x in g]

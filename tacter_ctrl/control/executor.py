@@ -1,0 +1,349 @@
+"""Run a plan's trajectory on a rig, open loop or closed on the tracked tip.
+
+::
+
+    from tacter_ctrl.control.executor import execute_plan
+    with SimulatedRig.from_robot_file() as rig, SimulatedTracker(rig) as tracker:
+        res = execute_plan(plan, rig, model, tracker=tracker)       # closed loop (tracker)
+        print(res.summary())                                        # mm
+
+Open loop: every control tick (default 200 Hz of rig time) the rig gets the plan's axis
+positions at ``t + lead`` (tendon strokes plus the drive-train stretch ``c T``, the inner
+translation, the base stage), the lead making up for the rig's position-loop lag. Closed
+loop: :class:`~tacter_ctrl.control.controller.TipController` corrects those positions from the
+estimator's tip (EKF on encoders, tension sensors and the EM tracker).
+
+The rig first moves to the plan's first sample and waits until it settles (not scored); the
+trajectory is then run and the tip error is taken at every plan sample, against the true tip
+when the rig can tell it (simulated rig), else against the tracker. A fault on the rig stops
+the run (the rig holds) and is reported.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tacter_ctrl.errors import TacterError
+
+__all__ = ["ExecutionError", "ExecutionOptions", "ExecutionResult", "execute_plan",
+           "plan_axis_targets"]
+
+
+class ExecutionError(TacterError):
+    """A plan that cannot be run on this rig (missing axis, empty trajectory)."""
+
+
+@dataclass(frozen=True)
+class ExecutionOptions:
+    """How a trajectory is run (SI).
+
+    control_rate : Hz of rig time between commands; lead : s the position setpoints run ahead
+    of the plan (None: the drive train's ``1 / position_gain + time_constant``);
+    settle_time : s held at the end before the final error is taken; approach_timeout : s
+    to reach the first sample; approach_tolerance : m (rad) per axis to call it reached;
+    slack_margin : m extra pay-out of tendons the plan leaves at zero tension.
+    """
+
+    control_rate: float = 200.0
+    lead: float | None = None
+    settle_time: float = 0.5
+    approach_timeout: float = 60.0
+    approach_tolerance: float = 5e-6
+    slack_margin: float = 0.1e-3
+
+
+@dataclass(frozen=True)
+class ExecutionResult:
+    """What a run of a plan did (SI; :meth:`summary` in mm).
+
+    t : (n,) s, plan sample times; tip_planned : (n, 3) m, anatomy frame (base frame if the
+    plan has none); tip_actual : (n, 3) m, same frame (true tip on a simulated rig, tracker
+    otherwise); tip_estimated : (n, 3) m, the estimator's tip (NaN open loop);
+    errors : (n,) m; final_error, mean_error, max_error : m; closed_loop : bool;
+    completed : bool, False when a fault stopped it; faults : list of FaultEvent (FAULT and
+    worse) and warnings; telemetry_path : str or None; notes : list of str;
+    rate : Hz of control ticks per second of wall time; ticks : int.
+    """
+
+    t: np.ndarray
+    tip_planned: np.ndarray
+    tip_actual: np.ndarray
+    tip_estimated: np.ndarray
+    errors: np.ndarray
+    final_error: float
+    mean_error: float
+    max_error: float
+    closed_loop: bool
+    completed: bool
+    faults: list = field(default_factory=list)
+    telemetry_path: str | None = None
+    notes: list = field(default_factory=list)
+    rate: float = math.nan
+    ticks: int = 0
+    truth: str = "true tip"
+
+    def summary(self) -> dict:
+        """JSON-ready report in mm."""
+        return {"closed_loop": self.closed_loop, "completed": self.completed,
+                "final_error_mm": round(self.final_error * 1e3, 4),
+                "mean_error_mm": round(self.mean_error * 1e3, 4),
+                "max_error_mm": round(self.max_error * 1e3, 4),
+                "samples": int(len(self.t)), "truth": self.truth,
+                "faults": [f"{e.code.name}: {e.message}" for e in self.faults],
+                "notes": list(self.notes), "telemetry": self.telemetry_path,
+                "control_ticks": self.ticks, "ticks_per_wall_s": round(self.rate, 1)}
+
+
+# ---------------------------------------------------------------------------------- targets
+def plan_axis_targets(trajectory, cfg, slack_margin: float = 0.1e-3):
+    """Rig axis positions per plan sample, (n, n_axes) m / rad, and notes.
+
+    Tendon axes: the plan's stroke plus the drive train's stretch ``compliance * T``; a
+    tendon at zero tension is paid out by ``slack_margin`` more so it stays slack. The inner
+    translation and the base stage come from ``q``. Positions beyond an axis' travel are
+    clamped here (once, with a note) rather than by the rig at every command.
+
+    Raises
+    ------
+    ExecutionError
+        The plan moves an axis the rig does not have.
+    """
+    tr = trajectory
+    n = len(tr.t)
+    out = np.zeros((n, len(cfg.axes)))
+    notes = []
+    comp = cfg.drive_train.compliance
+    q_names = tuple(tr.q_names)
+    used = set()
+    for i, ax in enumerate(cfg.axes):
+        if ax.kind == "tendon":
+            j = list(tr.tendon_names).index(ax.target)
+            T = tr.tensions[:, j]
+            x = tr.strokes[:, j] + comp * T
+            x = np.where(T <= 1e-9, x - slack_margin, x)
+        elif ax.kind == "translation":
+            key = f"{ax.target}_translation"
+            if key not in q_names:
+                raise ExecutionError(f"the rig has axis {ax.name!r} but the plan has no "
+                                     f"{key!r} column")
+            x = tr.q[:, q_names.index(key)].copy()
+            used.add(key)
+        elif ax.kind in ("base_insertion", "base_roll"):
+            x = tr.q[:, q_names.index(ax.kind)].copy()
+            used.add(ax.kind)
+        else:
+            raise ExecutionError(f"axis {ax.name!r} of unknown kind {ax.kind!r}")
+        lo, hi = ax.min, ax.max
+        if np.any(x < lo - 1e-12) or np.any(x > hi + 1e-12):
+            worst = float(np.max(np.maximum(lo - x, x - hi)))
+            notes.append(f"{ax.name}: plan leaves the axis travel [{lo * 1e3:.3f}, "
+                         f"{hi * 1e3:.3f}] by up to {worst * 1e3:.3f} (mm or mrad); clamped")
+        out[:, i] = np.clip(x, lo, hi)
+    for key in ("base_insertion", "base_roll", "inner_translation"):
+        if key in q_names and key not in used:
+            col = tr.q[:, q_names.index(key)]
+            if np.ptp(col) > 1e-9 or abs(col[0]) > 1e-9:
+                raise ExecutionError(f"the plan moves {key} but the rig has no {key!r} axis; "
+                                     f"add it to the robot file's rig.axes")
+    return out, notes
+
+
+def _interp_rows(t_plan: np.ndarray, rows: np.ndarray, t: float) -> np.ndarray:
+    if t <= t_plan[0]:
+        return rows[0].copy()
+    if t >= t_plan[-1]:
+        return rows[-1].copy()
+    k = int(np.searchsorted(t_plan, t, side="right")) - 1
+    dt = t_plan[k + 1] - t_plan[k]
+    w = 0.0 if dt <= 0 else (t - t_plan[k]) / dt
+    return (1 - w) * rows[k] + w * rows[k + 1]
+
+
+def _anatomy_transform(plan, scenario):
+    """(R (3,3), p (3,)) base frame at insertion 0 -> anatomy frame, or None."""
+    if scenario is None and getattr(plan, "scenario", None):
+        try:
+            from tacter_ctrl.anatomy import load_scenario
+            scenario = load_scenario(plan.scenario)
+        except Exception:          # noqa: BLE001 - a report falls back to the base frame
+            scenario = None
+    if scenario is None:
+        return None
+    pose = scenario.entry.base_pose(0.0, 0.0)
+    return pose[:3, :3], pose[:3, 3]
+
+
+# -------------------------------------------------------------------------------- execution
+def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None,
+                 scenario=None, progress: Callable[[float], None] | None = None,
+                 options: ExecutionOptions | None = None, controller=None,
+                 estimator=None) -> ExecutionResult:
+    """Run ``plan.trajectory`` on a connected rig.
+
+    Parameters
+    ----------
+    plan : planners.plan_file.Plan (or anything with ``.trajectory``, ``.scenario``).
+    rig : connected :class:`hardware.interfaces.Rig`.
+    model : TactModel of the nominal robot.
+    tracker : connected Tracker or None.
+    closed_loop : True / False, or None: closed when a tracker is given.
+    scenario : Scenario or None (default: loaded from ``plan.scenario`` when it exists);
+        reports tips in its anatomy frame and gives the controller its clearance field.
+    progress : callable(fraction 0..1) or None, called about ten times a second of rig time.
+    options : ExecutionOptions. controller, estimator : ready objects to use instead of the
+        defaults (closed loop).
+
+    Raises
+    ------
+    ExecutionError : no trajectory, or it needs an axis the rig lacks; closed loop without a
+        tracker.
+    """
+    import time
+
+    opts = options or ExecutionOptions()
+    tr = getattr(plan, "trajectory", None)
+    if tr is None or len(tr.t) == 0:
+        raise ExecutionError("the plan has no trajectory (planning failed?); nothing to run")
+    if closed_loop is None:
+        closed_loop = tracker is not None
+    if closed_loop and tracker is None:
+        raise ExecutionError("closed-loop execution needs a tracker (EM tip sensor); pass "
+                             "one or run open loop")
+    cfg = rig.cfg
+    targets, notes = plan_axis_targets(tr, cfg, opts.slack_margin)
+    t_plan = np.asarray(tr.t, dtype=float)
+    dtc = 1.0 / opts.control_rate
+    lead = opts.lead
+    if lead is None:
+        lead = 1.0 / cfg.drive_train.position_gain + cfg.drive_train.time_constant
+    names = cfg.axis_names
+    xf = _anatomy_transform(plan, scenario)
+
+    loop = None
+    if closed_loop:
+        from tacter_ctrl.control.loop import ClosedLoop
+
+        loop = ClosedLoop(rig, model, tracker, scenario=scenario, controller=controller,
+                          estimator=estimator, control_rate=opts.control_rate)
+
+    faults: list = []
+
+    def take_events():
+        for ev in rig.events():
+            if ev.severity >= 2 or ev.code.name not in ("TRAVEL_LIMIT", "SPEED_LIMIT"):
+                faults.append(ev)
+
+    def send(pos):
+        rig.command(positions=dict(zip(names, map(float, pos), strict=True)))
+
+    completed = True
+    n = len(t_plan)
+    actual = np.full((n, 3), np.nan)
+    estimated = np.full((n, 3), np.nan)
+    truth = "true tip" if hasattr(rig, "true_tip_pose") else "tracker"
+    last_em = np.full(3, np.nan)
+    ticks = 0
+    wall0 = time.perf_counter()
+    from hardware.errors import RigFault, SafetyViolation
+
+    try:
+        # -- approach the first sample (not scored)
+        send(targets[0])
+        t0 = rig.now()
+        while True:
+            rig.wait(dtc)
+            f = rig.read()
+            if np.all(np.abs(f.positions - targets[0]) <= np.maximum(
+                    opts.approach_tolerance, 2.0 / cfg.axis_counts_per_unit)):
+                break
+            if rig.fault is not None or rig.now() - t0 > opts.approach_timeout:
+                raise ExecutionError(f"the rig did not reach the plan's first sample within "
+                                     f"{opts.approach_timeout:.0f} s")
+        rig.wait(0.2)
+        if loop is not None:
+            loop.start(targets[0])
+        if tracker is not None and loop is None:
+            tracker.read()
+        take_events()
+        # -- run
+        start = rig.now()
+        k_next = 0
+        t_end = t_plan[-1] + opts.settle_time
+        next_progress = 0.0
+        while True:
+            t = rig.now() - start
+            while k_next < n and t_plan[k_next] <= t + 1e-9:
+                actual[k_next] = _tip_now(rig, tracker, last_em)
+                if loop is not None:
+                    estimated[k_next] = loop.estimated_tip()
+                k_next += 1
+            if t >= t_end - 1e-9:
+                break
+            ff = _interp_rows(t_plan, targets, t + lead)
+            if loop is not None:
+                tip_ref = _interp_rows(t_plan, np.asarray(tr.tip_base), t + dtc)
+                cmd = loop.step(ff, tip_ref, t_ref=_interp_rows(t_plan, targets, t + dtc))
+            else:
+                cmd = ff
+                if tracker is not None:
+                    for fr in tracker.read():
+                        if fr.valid:
+                            last_em = np.asarray(fr.position, dtype=float)
+            send(cmd)
+            ticks += 1
+            rig.wait(dtc)
+            if rig.fault is not None:
+                completed = False
+                break
+            if progress is not None and t >= next_progress:
+                progress(min(1.0, t / max(t_end, 1e-9)))
+                next_progress = t + 0.1 * max(t_end, 1.0) / 10
+        # final error after the settle time: the last sample's tip now
+        actual[-1] = _tip_now(rig, tracker, last_em)
+        if loop is not None:
+            estimated[-1] = loop.estimated_tip()
+            notes.extend(loop.notes())
+    except (RigFault, SafetyViolation) as exc:
+        completed = False
+        notes.append(f"stopped: {exc}")
+    finally:
+        take_events()
+        if not completed:
+            try:
+                rig.stop()
+            except Exception:      # noqa: BLE001 - already faulted; the rig holds
+                pass
+    if progress is not None:
+        progress(1.0)
+    planned = np.asarray(tr.tip_base, dtype=float)
+    err = np.linalg.norm(actual - planned, axis=1)
+    ok = np.isfinite(err)
+    wall = time.perf_counter() - wall0
+    if xf is not None:
+        R, p = xf
+        planned_out = np.asarray(tr.tip, dtype=float)
+        actual_out = actual @ R.T + p
+        est_out = estimated @ R.T + p
+    else:
+        planned_out, actual_out, est_out = planned, actual, estimated
+    log = getattr(rig, "recorder", None)
+    path = getattr(log, "path", None) if log is not None else None
+    return ExecutionResult(
+        t=t_plan, tip_planned=planned_out, tip_actual=actual_out, tip_estimated=est_out,
+        errors=err, final_error=float(err[-1]) if ok[-1] else math.nan,
+        mean_error=float(np.mean(err[ok])) if ok.any() else math.nan,
+        max_error=float(np.max(err[ok])) if ok.any() else math.nan,
+        closed_loop=bool(closed_loop), completed=completed, faults=faults,
+        telemetry_path=None if path is None else str(path), notes=notes,
+        rate=ticks / wall if wall > 0 else math.nan, ticks=ticks, truth=truth)
+
+
+def _tip_now(rig, tracker, last_em) -> np.ndarray:
+    """The tip to score against: the simulated rig's truth, else the newest EM sample."""
+    if hasattr(rig, "true_tip_pose"):
+        return np.asarray(rig.true_tip_pose()[0], dtype=float)
+    return np.asarray(last_em, dtype=float)
