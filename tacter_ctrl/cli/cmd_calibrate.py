@@ -36,9 +36,12 @@ def run(args) -> int:
         CalibrationOptions,
         calibrate,
         format_parameters,
+        nominal_compliance,
+        resolve_params,
         write_calibrated_robot,
     )
     from tacter_ctrl.experiments.errors import CalibrationError
+    from tacter_ctrl.experiments.paramodel import ParamModel
     from tacter_ctrl.experiments.records import load_recording
     from tacter_ctrl.experiments.table import format_table
     from tacter_ctrl.robot_file import load_robot
@@ -48,6 +51,7 @@ def run(args) -> int:
         s.strip() for s in args.params.split(",") if s.strip())
     if not params:
         raise CalibrationError("--params: give at least one parameter or group")
+    resolve_params(ParamModel(robot, nominal_compliance(robot)), params)   # fail before reading
     opts = CalibrationOptions()
     if args.holdout:
         hold = () if args.holdout == "none" else tuple(

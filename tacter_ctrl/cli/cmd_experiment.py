@@ -30,6 +30,9 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="simulated rig and tracker seed")
     p.add_argument("--sim-dt-ms", type=float, default=2.0,
                    help="simulated rig step, ms (default 2)")
+    p.add_argument("--sim-ideal-sensors", action="store_true",
+                   help="simulated tension sensors exactly as calibrated in the rig file (no "
+                        "gain/offset error): a run whose true parameters are all known")
     p.add_argument("-o", "--out", required=True, help="output folder")
     p.set_defaults(func=run)
 
@@ -85,7 +88,11 @@ def run(args) -> int:
 
         if not args.sim_dt_ms > 0:
             raise InputError("--sim-dt-ms must be > 0")
-        rig = SimulatedRig(robot, seed=args.seed, dt=args.sim_dt_ms * 1e-3, log=log)
+        from hardware.sim_device import DEFAULT_SENSOR_ERRORS, SensorErrors
+
+        errs = SensorErrors(0.0, 0.0) if args.sim_ideal_sensors else DEFAULT_SENSOR_ERRORS
+        rig = SimulatedRig(robot, seed=args.seed, dt=args.sim_dt_ms * 1e-3, log=log,
+                           sensor_errors=errs)
 
         def make_tracker(r):
             if args.tracker not in (None, "sim"):

@@ -10,7 +10,9 @@ subset free) minimise
 where T are the measured tensions, t the measured translation, p_tracked the tracked tip and
 s_motor the motor strokes. Method: Levenberg-Marquardt-type trust region
 (``scipy.optimize.least_squares``, method ``"trf"``) with the exact Jacobian from CasADi AD,
-in scaled unknowns ``z = (theta - nominal) / scale``. Uncertainty: ``cov = s^2 (J^T J)^-1`` at
+in scaled unknowns ``z = (theta - nominal) / scale``, inside physical bounds, with weak
+Gaussian priors around the nominal values (:data:`PRIORS`: rows ``(theta - nominal) /
+sigma``). Uncertainty: ``cov = s^2 (J^T J)^-1`` at
 the optimum (J of the weighted residuals w.r.t. theta, s^2 = SSR / (m - n)); standard errors
 are its diagonal's square roots. Split: whole configurations are held out (default: one of
 each L/R pair per group, alternating) and the before/after table is reported on them.
@@ -48,9 +50,23 @@ DEFAULT_PARAMS = GROUPS
 DEFAULT_HOLDOUT = ("OS-IN-L", "OS-IH-R", "OS-IF-L", "OB-IN-R", "OB-IH-L", "OB-IF-R")
 
 
+#: Weak priors (group -> sigma, theta units) around the nominal values. They matter only where
+#: the data say little: with the outer stroke stopped at the tension ceiling (two poses per
+#: series) the outer robot's modulus, offset and compliance are nearly degenerate.
+PRIORS = (("youngs_modulus", 0.3), ("tendon_offset", 0.1), ("base_offset", 2e-3),
+          ("base_roll", math.radians(5.0)), ("base_tilt", math.radians(5.0)),
+          ("tendon_compliance", 20e-6), ("friction", 0.1))
+
+#: Box bounds (group -> (lo, hi), theta units): physical ranges.
+BOUNDS = {"youngs_modulus": (0.2, 5.0), "tendon_offset": (0.5, 1.5),
+          "base_offset": (-20e-3, 20e-3), "base_roll": (-math.pi, math.pi),
+          "base_tilt": (-0.5, 0.5), "tendon_compliance": (0.0, 1e-3), "friction": (0.0, 0.5)}
+
+
 @dataclass(frozen=True)
 class CalibrationOptions:
-    """sigma_tip : m, per-axis tip noise of one pose (median of ~10 EM samples);
+    """priors : (group, sigma) pairs, weak Gaussian priors around nominal (see PRIORS);
+    sigma_tip : m, per-axis tip noise of one pose (median of ~10 EM samples);
     sigma_stroke : m, stroke residual scale (backlash, encoder); taut_tension : N, strokes of
     tendons below this tension are not used (slack); holdout : configuration names held out;
     max_nfev : solver evaluations."""
@@ -60,6 +76,7 @@ class CalibrationOptions:
     taut_tension: float = 0.3
     holdout: tuple[str, ...] = DEFAULT_HOLDOUT
     max_nfev: int = 200
+    priors: tuple[tuple[str, float], ...] = PRIORS
 
 
 @dataclass(frozen=True)
@@ -248,18 +265,27 @@ def calibrate(recordings, robot: Robot, params=DEFAULT_PARAMS,
         th[free] = nom[free] + scale * z
         return th
 
+    pri = dict(opts.priors)
+    psig = np.array([pri.get(lay.group[i], np.inf) for i in free])
+    pw = np.where(np.isfinite(psig), 1.0 / psig, 0.0)
+
     def fun(z):
-        return np.array(prob.res(theta_of(z))).ravel()
+        return np.concatenate([np.array(prob.res(theta_of(z))).ravel(), pw * scale * z])
 
     def jac(z):
-        return np.array(prob.jac(theta_of(z)))[:, free] * scale
+        return np.vstack([np.array(prob.jac(theta_of(z)))[:, free] * scale,
+                          np.diag(pw * scale)])
 
-    sol = least_squares(fun, np.zeros(len(free)), jac=jac, method="trf", x_scale=1.0,
+    lo = np.array([(BOUNDS[lay.group[i]][0] - nom[i]) / lay.scale[i] for i in free])
+    hi = np.array([(BOUNDS[lay.group[i]][1] - nom[i]) / lay.scale[i] for i in free])
+    z0 = np.clip(np.zeros(len(free)), lo + 1e-9, hi - 1e-9)
+    sol = least_squares(fun, z0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
                         max_nfev=opts.max_nfev, xtol=1e-10, ftol=1e-12, gtol=1e-10)
     theta = theta_of(sol.x)
-    J = np.array(prob.jac(theta))[:, free]
-    m, n = J.shape
-    ssr = float(np.sum(sol.fun ** 2))
+    # covariance of the data + prior problem: J^T J includes the prior rows
+    J = np.vstack([np.array(prob.jac(theta))[:, free], np.diag(pw)])
+    m, n = prob.m, len(free)
+    ssr = float(np.sum(sol.fun[:m] ** 2))
     s2 = ssr / max(m - n, 1)
     try:
         cov = s2 * np.linalg.inv(J.T @ J)
@@ -315,13 +341,13 @@ def calibrated_robot_dict(source_yaml: dict, robot: Robot, res: CalibrationResul
         name = f"youngs_modulus.{tube.name}"
         if name in fitted:
             f = th[lay.index(name)]
-            t["youngs_modulus_gpa"] = round(tube.youngs_modulus * f * 1e-9, 6)
-            t["shear_modulus_gpa"] = round(tube.shear_modulus * f * 1e-9, 6)
+            t["youngs_modulus_gpa"] = round(float(tube.youngs_modulus * f * 1e-9), 6)
+            t["shear_modulus_gpa"] = round(float(tube.shear_modulus * f * 1e-9), 6)
         for j, td in enumerate(t.get("tendons", [])):
             tdo = tube.tendons[j]
             name = f"tendon_offset.{tdo.name}"
             if name in fitted:
-                td["offset_mm"] = round(tdo.offset * th[lay.index(name)] * 1e3, 6)
+                td["offset_mm"] = round(float(tdo.offset * th[lay.index(name)] * 1e3), 6)
     rig = out.get("rig")
     if isinstance(rig, dict):
         drive = rig.setdefault("drive_train", {})
