@@ -159,7 +159,9 @@ def _data(rec: Recording, robot: Robot) -> _Data:
         raise CalibrationError(f"{rec.log}: no pose has tracker data inside its window "
                                "(tracker not in the base frame's clock, or all dropouts)")
     cf = [confs.get(s.config, Configuration(s.config, False, "IF", "L", 0.0)) for s in steps]
-    return _Data(np.array([s.tensions for s in steps]), np.array([s.direction for s in steps]),
+    # sensor noise around a slack tendon reads slightly negative; tendons cannot push
+    return _Data(np.maximum(np.array([s.tensions for s in steps]), 0.0),
+                 np.array([s.direction for s in steps]),
                  np.array([s.translations for s in steps]), np.array([s.tip for s in steps]),
                  np.array([s.strokes for s in steps]), tuple(cf),
                  np.array([s.loading for s in steps]))
