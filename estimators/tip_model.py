@@ -103,6 +103,8 @@ class TipKinematics:
         self.n_tubes = model.n_tubes
         self.n_q = self.n_t + 2 * self.n_tubes + 11
         self.compliance = float(compliance)
+        #: m: a slack tendon this close to taut counts as taut in the Jacobian (one-sided)
+        self.taut_tolerance = 20e-6
         tnames = list(self.robot.tendon_names)
         self.tendon_axes = []     # (axis index, tendon index)
         self.trans_axes = []      # (axis index, tube index)
@@ -191,7 +193,11 @@ class TipKinematics:
         fn = self.function(q)
         p, R, s, jp, js = fn(q)
         jp, js = np.asarray(jp), np.asarray(js)
-        taut = T > 1e-9
+        # taut, or slack by less than ``taut_tolerance``: pulling it would act at once
+        cmd = np.zeros(self.n_t)
+        cmd[self._ti] = a[self._ta]
+        s_now = np.asarray(s).ravel() + self.compliance * T
+        taut = (T > 1e-9) | (cmd >= s_now - self.taut_tolerance)
         n_t = self.n_t
         JT_q = np.zeros((n_t, self.n_q))        # dT/dq (non-tension inputs)
         JT_s = np.zeros((n_t, n_t))             # dT/d(carriage stroke), model tendon order

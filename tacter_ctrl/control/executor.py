@@ -45,7 +45,9 @@ class ExecutionOptions:
     of the plan (None: the drive train's ``1 / position_gain + time_constant``);
     settle_time : s held at the end before the final error is taken; approach_timeout : s
     to reach the first sample; approach_tolerance : m (rad) per axis to call it reached;
-    slack_margin : m extra pay-out of tendons the plan leaves at zero tension.
+    slack_margin : m extra pay-out of tendons the plan leaves at zero tension;
+    acquire_time : s the closed loop holds the first sample before the run (estimator
+    convergence and the first correction; not scored).
     """
 
     control_rate: float = 200.0
@@ -53,7 +55,8 @@ class ExecutionOptions:
     settle_time: float = 0.5
     approach_timeout: float = 60.0
     approach_tolerance: float = 5e-6
-    slack_margin: float = 0.1e-3
+    slack_margin: float = 0.0
+    acquire_time: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -99,7 +102,7 @@ class ExecutionResult:
 
 
 # ---------------------------------------------------------------------------------- targets
-def plan_axis_targets(trajectory, cfg, slack_margin: float = 0.1e-3):
+def plan_axis_targets(trajectory, cfg, slack_margin: float = 0.0):
     """Rig axis positions per plan sample, (n, n_axes) m / rad, and notes.
 
     Tendon axes: the plan's stroke plus the drive train's stretch ``compliance * T``; a
@@ -265,7 +268,13 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                                      f"{opts.approach_timeout:.0f} s")
         rig.wait(0.2)
         if loop is not None:
+            # acquire: hold the first sample closed loop until the estimator has converged
             loop.start(targets[0])
+            tip0 = np.asarray(tr.tip_base[0], dtype=float)
+            t_acq = rig.now()
+            while rig.now() - t_acq < opts.acquire_time:
+                send(loop.step(targets[0], tip0))
+                rig.wait(dtc)
         if tracker is not None and loop is None:
             tracker.read()
         take_events()
@@ -285,8 +294,8 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                 break
             ff = _interp_rows(t_plan, targets, t + lead)
             if loop is not None:
-                tip_ref = _interp_rows(t_plan, np.asarray(tr.tip_base), t + dtc)
-                cmd = loop.step(ff, tip_ref, t_ref=_interp_rows(t_plan, targets, t + dtc))
+                tip_ref = _interp_rows(t_plan, np.asarray(tr.tip_base), t + lead)
+                cmd = loop.step(ff, tip_ref)
             else:
                 cmd = ff
                 if tracker is not None:

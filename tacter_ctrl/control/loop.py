@@ -1,0 +1,133 @@
+"""One control tick: sensors into the estimator, the controller's command out.
+
+:class:`ClosedLoop` is shared by plan execution and teleop. Per tick (rig time ``t``)::
+
+    frame = rig.read()                      -> estimator.update_encoders / update_tensions
+    tracker.read() (every sample since)     -> estimator.update_tip (sample time, gated)
+                                               or mark_tip_missing (explicit gaps)
+    controller.track(...) / velocity(...)   -> command (n_axes,)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from estimators.kalman import make_estimator
+from estimators.tip_model import TipKinematics
+from tacter_ctrl.control.controller import ControllerOptions, TipController
+
+__all__ = ["ClosedLoop", "clearance_function"]
+
+
+def clearance_function(kin, scenario, field=None, every: int = 1):
+    """callable(a) -> smallest margin slack (m) of the robot body over the constraint roles.
+
+    Backbone nodes from the closed form, mapped to the anatomy frame by the scenario's entry;
+    node radii: the outer tube's over the outer robot's length, the inner tube's beyond.
+    """
+    from tacter_ctrl.anatomy import ClearanceField
+
+    fld = field if field is not None else ClearanceField.build(scenario)
+    pose = scenario.entry.base_pose(0.0, 0.0)
+    R, p0 = pose[:3, :3], pose[:3, 3]
+    tubes = kin.robot.tubes
+    r_out = float(getattr(tubes[0].section, "outer_radius", 2e-3))
+    r_in = float(getattr(tubes[-1].section, "outer_radius", r_out))
+    l_out = float(tubes[0].length)
+
+    def clearance(a):
+        P = kin.backbone(np.asarray(a, dtype=float))
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+        radii = np.where(s <= l_out + 1e-9, r_out, r_in)
+        body = fld.body_clearance(P @ R.T + p0, radii)
+        return float(body.binding.slack)
+
+    return clearance
+
+
+class ClosedLoop:
+    """Estimator + controller on a rig and tracker.
+
+    Parameters
+    ----------
+    rig, model, tracker : connected rig, nominal TactModel, connected tracker.
+    scenario : Scenario or None (anatomy clearance for the controller).
+    controller, estimator : ready objects, or None for the defaults (EKF).
+    control_rate : Hz.
+    """
+
+    def __init__(self, rig, model, tracker, scenario=None, controller=None, estimator=None,
+                 control_rate: float = 200.0, method: str = "ekf",
+                 controller_options: ControllerOptions | None = None):
+        self.rig = rig
+        self.tracker = tracker
+        self.cfg = rig.cfg
+        self.kin = TipKinematics.from_rig_config(model, self.cfg)
+        self.estimator = estimator or make_estimator(model, self.cfg, method)
+        clear = None
+        if scenario is not None and controller is None:
+            clear = clearance_function(self.kin, scenario)
+        self.controller = controller or TipController(self.kin, self.cfg, controller_options,
+                                                      clearance=clear)
+        self.dt = 1.0 / control_rate
+        self.gaps = 0
+        self.max_em_age = 0.0
+        self._cmd = None
+
+    def start(self, a0) -> None:
+        """Reset the estimator at the rig's present state and drop stale tracker samples."""
+        f = self.rig.read()
+        self.estimator.reset(f.t, f.positions)
+        self.estimator.update_tensions(f.t, f.tensions)
+        self.controller.reset()
+        self._cmd = np.asarray(a0, dtype=float)
+        self.estimator.set_command(self._cmd)
+        if self.tracker is not None:
+            self.tracker.read()
+
+    def sense(self) -> None:
+        """Feed the newest rig frame and every new tracker sample to the estimator."""
+        est = self.estimator
+        f = self.rig.read()
+        if self.tracker is not None:
+            for fr in self.tracker.read():
+                if fr.valid and fr.t <= f.t + 1e-9:
+                    est.predict(max(est.t, fr.t), self._cmd) if fr.t > est.t else None
+                    est.update_tip(fr.t, fr.position, getattr(fr, "quality", None))
+                elif not fr.valid:
+                    self.gaps += 1
+                    est.mark_tip_missing(max(est.t, fr.t))
+        est.update_encoders(f.t, f.positions)
+        est.update_tensions(f.t, f.tensions)
+        s = est.t - est._last_em
+        self.max_em_age = max(self.max_em_age, s)
+
+    def step(self, a_ff, p_ref, t_ref=None) -> np.ndarray:
+        """Tracking tick: sense, then the command (n_axes,) for feed-forward and reference."""
+        self.sense()
+        st = self.controller.track(a_ff, p_ref, self.estimator.bias, self.dt)
+        self._cmd = st.command
+        self.estimator.set_command(self._cmd)
+        return st.command
+
+    def velocity_step(self, v_tip) -> np.ndarray:
+        """Teleop tick: sense, then the command for a tip velocity (3,) m/s (base frame)."""
+        self.sense()
+        a = self._cmd if self._cmd is not None else self.estimator.x[self.estimator.ia]
+        st = self.controller.velocity(a, v_tip, self.dt)
+        self._cmd = st.command
+        self.estimator.set_command(self._cmd)
+        return st.command
+
+    def estimated_tip(self) -> np.ndarray:
+        return self.estimator.tip()
+
+    def notes(self) -> list[str]:
+        e = self.estimator
+        out = [f"EM samples used {e.accepted}, gated out {e.rejected}, gaps {self.gaps}; "
+               f"longest EM silence {self.max_em_age * 1e3:.0f} ms"]
+        if not math.isfinite(self.max_em_age):
+            out.append("no EM sample was ever accepted")
+        return out
