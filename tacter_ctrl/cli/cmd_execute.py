@@ -1,0 +1,88 @@
+"""``tacter execute plan.json [--rig sim] [--closed-loop]``: run a plan, report the tip error."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from tacter_ctrl.errors import InputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("execute", help="run a plan on a rig (simulated by default)",
+                       description="Run a plan file's trajectory on the rig, open loop or "
+                       "closed on the EM-tracked tip; report final, mean and max tip error "
+                       "against the plan (mm).")
+    p.add_argument("plan", help="plan file (JSON, from tacter plan)")
+    p.add_argument("--rig", default="sim", choices=["sim"],
+                   help="rig: 'sim' (simulated rig with a perturbed true robot)")
+    p.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None,
+                   help="close the loop on the EM tracker (default when a tracker is present)")
+    p.add_argument("--open-loop", dest="closed_loop", action="store_false",
+                   help="run the plan's feed-forward only")
+    p.add_argument("--no-tracker", action="store_true", help="run without the EM tracker")
+    p.add_argument("--robot", help="robot file (default: the plan's)")
+    p.add_argument("--seed", type=int, default=0, help="simulation seed")
+    p.add_argument("--log", help="telemetry log (.mcap)")
+    p.add_argument("--json", action="store_true", help="print the report as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from hardware.rig_config import rig_config
+    from hardware.sim_rig import SimulatedRig
+    from hardware.sim_tracker import SimulatedTracker
+    from planners.plan_file import load_plan
+    from tacter_ctrl.control.executor import execute_plan, plan_axis_targets
+    from tacter_ctrl.model import TactModel
+    from tacter_ctrl.robot_file import load_robot
+
+    plan = load_plan(args.plan)
+    if not plan.success or plan.trajectory is None:
+        raise InputError(f"{args.plan}: the plan did not succeed ({plan.reason}); nothing to "
+                         "execute")
+    from pathlib import Path
+
+    robot_path = args.robot or (plan.robot_file if plan.robot_file and
+                                Path(plan.robot_file).exists() else None)
+    robot = load_robot(robot_path)
+    model = TactModel(robot)
+    cfg = rig_config(robot)
+    start, _ = plan_axis_targets(plan.trajectory, cfg)
+    if args.closed_loop and args.no_tracker:
+        raise InputError("--closed-loop needs the tracker; drop --no-tracker")
+
+    def progress(f):
+        if sys.stderr.isatty():
+            print(f"\rexecuting {f * 100:5.1f} %", end="", file=sys.stderr, flush=True)
+
+    rig = SimulatedRig(robot, cfg, seed=args.seed, log=args.log,
+                       initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
+    with rig:
+        tracker = None if args.no_tracker else SimulatedTracker(rig, seed=args.seed + 1)
+        if tracker is not None:
+            tracker.connect()
+        try:
+            res = execute_plan(plan, rig, model, tracker=tracker, closed_loop=args.closed_loop,
+                               progress=progress)
+        finally:
+            if tracker is not None:
+                tracker.close()
+    if sys.stderr.isatty():
+        print(file=sys.stderr)
+    rep = res.summary()
+    if args.json:
+        print(json.dumps(rep, indent=2))
+    else:
+        mode = "closed loop" if res.closed_loop else "open loop"
+        print(f"{mode}: tip error vs plan ({rep['truth']}): final {rep['final_error_mm']:.3f} mm"
+              f", mean {rep['mean_error_mm']:.3f} mm, max {rep['max_error_mm']:.3f} mm over "
+              f"{rep['samples']} samples; {'completed' if res.completed else 'STOPPED'}")
+        for f in rep["faults"]:
+            print(f"  fault: {f}")
+        for n in rep["notes"]:
+            print(f"  note: {n}")
+        if rep["telemetry"]:
+            print(f"  telemetry: {rep['telemetry']}")
+    return 0 if res.completed else 1

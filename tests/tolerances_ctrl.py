@@ -1,0 +1,13 @@
+"""Tolerances of the estimation and control tests (SI), with where each comes from."""
+
+#: closed-loop acceptance of issue 7 on a bent configuration (mean, max), m
+CLOSED_LOOP_MEAN_M = 0.5e-3
+CLOSED_LOOP_MAX_M = 1.5e-3
+#: open loop must look like the paper's model error (1-4 mm means, IN..IF)
+OPEN_LOOP_MEAN_RANGE_M = (0.5e-3, 4e-3)
+#: estimated bias within this of the truth with 10 mm outliers injected (0.5 mm EM noise)
+BIAS_WITH_OUTLIERS_M = 0.4e-3
+#: true tip deviation from the plan during a 2 s tracker dropout (stated bound in the note)
+DROPOUT_DEVIATION_M = 3e-3
+#: base-insertion axis: the true tip follows the stage (m)
+BASE_FOLLOW_M = 5e-6
