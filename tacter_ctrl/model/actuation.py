@@ -44,10 +44,14 @@ class Actuation:
     tip_moment: np.ndarray = field(default_factory=lambda: np.zeros(3))
     gravity: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
+    def __post_init__(self):
+        loaded = bool(self.tip_force.any() or self.tip_moment.any() or self.gravity.any())
+        object.__setattr__(self, "_has_load", loaded)
+
     @property
     def has_load(self) -> bool:
         """True when external loads (tip wrench or gravity) make the closed form inexact."""
-        return bool(np.any(self.tip_force) or np.any(self.tip_moment) or np.any(self.gravity))
+        return self._has_load
 
     def replace(self, **changes) -> Actuation:
         """Copy with some fields changed (arrays are copied)."""

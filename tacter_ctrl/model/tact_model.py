@@ -63,6 +63,7 @@ class TactModel:
         self._topologies: dict[tuple, Topology] = {}
         self._plans: dict[tuple, ClosedFormPlan] = {}
         self._cf_functions: dict[tuple, object] = {}
+        self._fixed_topology = self._single_topology()
         tt = self.constants.tendon_tube
         self._same_tube = (tt[:, None] == tt[None, :]).astype(float)
         self.m_scale = moment_scale(self.constants,
@@ -93,14 +94,34 @@ class TactModel:
             if t < lo - 1e-12 or t > hi + 1e-12:
                 raise InputError(f"translation of {tube.name!r}: {t * 1e3:.3f} mm is outside "
                                  f"its range [{lo * 1e3:g}, {hi * 1e3:g}] mm")
-        if np.any(act.gravity):
+        if act.has_load and act.gravity.any():
             missing = [t.name for t in self.robot.tubes if t.linear_density is None]
             if missing:
                 raise InputError(f"gravity needs linear_density_kg_per_m for tube(s) "
                                  f"{', '.join(missing)} in {self.robot.source}")
 
+    def _single_topology(self) -> Topology | None:
+        """The topology when no translation in range can reorder the events (TACTER)."""
+        import itertools
+
+        corners = [np.array(c) for c in itertools.product(*[t.translation
+                                                            for t in self.robot.tubes])]
+        keys = set()
+        for t in corners:
+            pos = [e.position(t) for e in self._events]
+            order = tuple(sorted(range(len(pos)), key=lambda i: (round(pos[i], 12), i)))
+            keys.add(order + tuple(p > 0.0 for p in pos))
+        # Affine positions: if every corner of the box gives the same order, so does the box,
+        # unless two events tie somewhere inside; ties of distinct affine events are broken by
+        # index consistently, and the shape is continuous there.
+        if len(keys) != 1:
+            return None
+        return topology_for(self.robot, self._events, corners[0], self.step)
+
     def topology(self, act: Actuation) -> Topology:
         """Region topology for ``act``'s translations (cached per event order)."""
+        if self._fixed_topology is not None:
+            return self._fixed_topology
         pos = [e.position(act.translations) for e in self._events]
         key = tuple(sorted(range(len(pos)), key=lambda i: (round(pos[i], 12), i))) + tuple(
             p > 0.0 for p in pos)
