@@ -1,0 +1,141 @@
+"""Plan to a target end to end: OMPL query, shortcutting, dense re-verification, follow-the-
+leader metric, time parameterisation, :class:`~planners.plan_file.Plan`.
+
+``plan(problem, planner="RRTConnect", seed=1, time_limit=5.0) -> PlanResult``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from planners.plan_file import BASE_AXES, Plan, PlanStats, Trajectory
+from planners.planner import DEFAULT_PLANNER, DEFAULT_TIME_LIMIT, PathResult, plan_path
+from planners.postprocess import dense_samples, ftl_deviation, verify
+from planners.problem import PlanningProblem
+from planners.timing import axis_limits, axis_positions, time_parameterize
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """Typed outcome of :func:`plan`.
+
+    success : bool — a plan was found *and* re-verified clear.
+    reason : str — ``"solved"`` or why not (unreachable, blocked, timeout, verification).
+    plan : Plan — always present (``plan.success`` equals ``success``; trajectory None on
+        failure) so it can be saved and reported.
+    path : PathResult or None — the OMPL query.
+    goal_time, planning_time, postprocess_time, total_time : float, s
+    """
+
+    success: bool
+    reason: str
+    plan: Plan
+    path: PathResult | None
+    goal_time: float
+    planning_time: float
+    postprocess_time: float
+    total_time: float
+
+
+def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1,
+         time_limit: float = DEFAULT_TIME_LIMIT, progress=None) -> PlanResult:
+    """Plan, post-process and package a plan for ``problem`` (never raises for an unreachable
+    target: ``success`` False with a reason).
+
+    Raises
+    ------
+    PlanningError
+        Unknown planner or bad time limit.
+    """
+    say = progress or (lambda msg: None)
+    t0 = time.perf_counter()
+    base = dict(scenario=str(problem.scenario_path), target_name=problem.target_name,
+                target_point=problem.target_point, robot_file=str(problem.robot_file),
+                planner=planner, seed=int(seed))
+    if problem.goals.empty and not problem.target_reachable and problem.target_note:
+        reason = f"{problem.goals.reason} (scenario: {problem.target_note})"
+    else:
+        reason = problem.goals.reason
+    say(f"planning with {planner} (seed {seed}, time limit {time_limit:g} s)")
+    res = plan_path(problem, planner, seed, time_limit)
+    if not res.success:
+        if not problem.goals.empty:
+            reason = res.reason
+        stats = PlanStats(planning_time=res.planning_time,
+                          total_time=problem.build_time + time.perf_counter() - t0,
+                          validity_checks=res.state_checks)
+        return PlanResult(False, reason, Plan(**base, success=False, stats=stats, reason=reason),
+                          res, problem.build_time, res.planning_time, 0.0,
+                          stats.total_time)
+    say(f"found a path in {res.planning_time:.3f} s; re-verifying densely")
+    t1 = time.perf_counter()
+    Q = dense_samples(problem, res.path)
+    ver = verify(problem, Q)
+    ftl = ftl_deviation(problem, ver)
+    robot = problem.model.robot
+    lim = axis_limits(robot)
+    x = axis_positions(robot, Q, ver.strokes, lim.names)
+    t = time_parameterize(x, lim)
+    counts = {name: np.rint(x[:, j] * lim.counts_per_unit[j]).astype(np.int64)
+              for j, name in enumerate(lim.names)}
+    fk = problem.fk
+    tensions = np.zeros((len(Q), len(robot.tendons)))
+    tensions[:, fk.i_outer] = Q[:, 2]
+    tensions[:, fk.i_left] = np.maximum(Q[:, 3], 0.0)
+    tensions[:, fk.i_right] = np.maximum(-Q[:, 3], 0.0)
+    traj = Trajectory(t=t, q=Q, tensions=tensions, strokes=ver.strokes, counts=counts,
+                      tip=ver.tip, tip_base=ver.tip_base, min_clearance=ver.slack,
+                      tendon_names=tuple(robot.tendon_names), axis_names=tuple(lim.names))
+    u = problem.space.to_u(res.path)
+    stats = PlanStats(
+        planning_time=res.planning_time, total_time=0.0,
+        path_length_tip=float(np.linalg.norm(np.diff(ver.tip, axis=0), axis=1).sum()),
+        path_length_q=float(np.linalg.norm(np.diff(u, axis=0), axis=1).sum()),
+        min_clearance={r: float(g.min()) for r, g in ver.gap.items()},
+        min_slack=float(ver.slack.min()), follow_leader_deviation=ftl,
+        validity_checks=res.state_checks, waypoints=len(res.path), verified=ver.ok,
+        goal_error=float(np.linalg.norm(ver.tip[-1] - problem.target_point)),
+        duration=float(t[-1]))
+    t_post = time.perf_counter() - t1
+    total = problem.build_time + time.perf_counter() - t0
+    stats = PlanStats(**{**stats.__dict__, "total_time": total})
+    ok = ver.ok and stats.goal_error <= problem.goal_tolerance + 1e-9
+    if ok:
+        reason = "solved"
+    elif not ver.ok:
+        reason = (f"dense re-verification failed: margin slack {stats.min_slack * 1e3:.3f} mm "
+                  "< 0 somewhere on the path (increase the planner's inflate)")
+    else:
+        reason = f"goal error {stats.goal_error * 1e3:.3f} mm above the tolerance"
+    p = Plan(**base, success=ok, stats=stats, trajectory=traj, reason=None if ok else reason)
+    return PlanResult(ok, reason, p, res, problem.build_time, res.planning_time, t_post, total)
+
+
+def summary(result: PlanResult) -> dict:
+    """JSON-ready summary (mm, s) of a plan result (the CLI's ``--json``)."""
+    s = result.plan.stats
+
+    def mm(v):
+        return None if not math.isfinite(v) else round(v * 1e3, 4)
+
+    return {"success": result.success, "reason": result.reason,
+            "planner": result.plan.planner, "seed": result.plan.seed,
+            "target": result.plan.target_name,
+            "target_mm": (result.plan.target_point * 1e3).round(3).tolist(),
+            "planning_time_s": round(result.planning_time, 4),
+            "total_time_s": round(result.total_time, 4),
+            "path_length_tip_mm": round(s.path_length_tip * 1e3, 3),
+            "min_clearance_mm": {k: round(v * 1e3, 4) for k, v in s.min_clearance.items()},
+            "min_slack_mm": mm(s.min_slack),
+            "follow_leader_deviation_mm": mm(s.follow_leader_deviation),
+            "goal_error_mm": mm(s.goal_error), "duration_s": round(s.duration, 3),
+            "waypoints": s.waypoints, "validity_checks": s.validity_checks,
+            "verified": s.verified,
+            "samples": None if result.plan.trajectory is None else result.plan.trajectory.n}
+
+
+__all__ = ["BASE_AXES", "PlanResult", "plan", "summary"]

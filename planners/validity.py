@@ -1,0 +1,214 @@
+"""State and motion validity: the whole body (shaft, outer, inner) against the anatomy.
+
+Rule (documented in the plan report): a configuration is valid when
+
+* every tendon stroke is within ``[.., max_stroke]`` of the robot file and every tension
+  within ``[0, max_tension]`` (the bounds of the space);
+* every backbone node of the flexible body (outer and exposed inner robot, nodes <= 1 mm
+  apart) keeps ``d - r - margin >= inflate`` for every wall and critical structure and stays
+  inside the free space (union of the lumens) by its margin;
+* the straight rigid shaft behind the base keeps the same clearance over the part of it that
+  is inside the patient or within :data:`SHAFT_OUTSIDE` (25 mm) in front of the entry point
+  (the nostril), and inside the scenario's clearance region. Farther out the shaft is outside
+  the patient, beyond the modelled approach corridor (``external_approach`` ends there), and
+  is not checked.
+
+Fast path for the planner: the per-structure grids of :class:`ClearanceField` are combined
+once into one *slack grid* ``G(p) = min(max_lumens(d - margin), min_solids(d - margin))``
+(0.5 mm spacing, trilinear) so that a body is valid iff ``min_i G(p_i) - r_i >= inflate``;
+``inflate`` (default 0.1 mm) covers the resampling error. The shaft lies on the entry line
+whatever the roll, so its check is a lookup in a precomputed cumulative minimum along that line
+(from the exact field). Final paths are re-verified with the exact :class:`ClearanceField`
+(see :mod:`planners.postprocess`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.space import BatchFK
+
+#: Combined-grid spacing, m.
+SLACK_SPACING = 0.5e-3
+#: Extra clearance the planner keeps over the margins, m (covers grid resampling).
+DEFAULT_INFLATE = 0.1e-3
+#: Largest body (tip or any node) displacement between two checks along a motion, m.
+MOTION_RESOLUTION = 0.5e-3
+#: Length of the shaft checked in front of the entry point (outside the nostril), m.
+SHAFT_OUTSIDE = 25e-3
+#: Shaft sampling along the entry line, m.
+SHAFT_STEP = 0.25e-3
+
+
+class SlackGrid:
+    """Combined margin slack (without the body radius) on one regular grid.
+
+    Parameters
+    ----------
+    field : ClearanceField
+    spacing : float, m
+    """
+
+    def __init__(self, field, spacing: float = SLACK_SPACING):
+        sc = field.scenario
+        region = np.asarray(sc.clearance_region, float)
+        self.origin = region[0]
+        self.spacing = float(spacing)
+        shape = np.floor((region[1] - region[0]) / spacing).astype(int) + 1
+        self.shape = tuple(int(s) for s in shape)
+        axes = [self.origin[a] + spacing * np.arange(shape[a]) for a in range(3)]
+        band = field.band
+        free = np.full(self.shape, -np.inf, np.float32)
+        solid = np.full(self.shape, np.inf, np.float32)
+        have_free = False
+        for s in sc.structures:
+            if s.role not in ("free_space", "wall", "critical"):
+                continue
+            g = field.grids.get(s.name)
+            sat = (-band if s.positive_inside else band) - s.margin
+            vals = np.full(self.shape, sat, np.float32)
+            if g is not None:
+                sl = []
+                for a in range(3):
+                    i0 = int(np.ceil((g.origin[a] - self.origin[a]) / spacing - 1e-9))
+                    i1 = int(np.floor((g.upper[a] - self.origin[a]) / spacing + 1e-9))
+                    sl.append(slice(max(i0, 0), min(i1, self.shape[a] - 1) + 1))
+                sub = np.meshgrid(axes[0][sl[0]], axes[1][sl[1]], axes[2][sl[2]], indexing="ij")
+                pts = np.stack([c.ravel() for c in sub], 1)
+                if len(pts):
+                    d = g.interpolate(pts).reshape(sub[0].shape)
+                    vals[sl[0], sl[1], sl[2]] = d - s.margin
+            if s.role == "free_space":
+                have_free = True
+                np.maximum(free, vals, out=free)
+            else:
+                np.minimum(solid, vals, out=solid)
+        if not have_free:
+            free[:] = np.inf
+        self.values = np.minimum(free, solid).astype(np.float32)
+        self.outside = -float(band)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """(n,) slack (m, radius not subtracted) at anatomy points (n, 3); outside: -band."""
+        f = (points - self.origin) / self.spacing
+        shape = np.array(self.shape)
+        inside = np.all((f >= 0) & (f <= shape - 1), axis=1)
+        f = np.clip(f, 0, shape - 1 - 1e-9)
+        i = np.floor(f).astype(np.intp)
+        w = f - i
+        v = self.values
+        x, y, z = i[:, 0], i[:, 1], i[:, 2]
+        wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
+        c00 = v[x, y, z] * (1 - wx) + v[x + 1, y, z] * wx
+        c01 = v[x, y, z + 1] * (1 - wx) + v[x + 1, y, z + 1] * wx
+        c10 = v[x, y + 1, z] * (1 - wx) + v[x + 1, y + 1, z] * wx
+        c11 = v[x, y + 1, z + 1] * (1 - wx) + v[x + 1, y + 1, z + 1] * wx
+        c0 = c00 * (1 - wy) + c10 * wy
+        c1 = c01 * (1 - wy) + c11 * wy
+        out = c0 * (1 - wz) + c1 * wz
+        return np.where(inside, out, self.outside)
+
+
+class ShaftProfile:
+    """Shaft clearance along the entry line, from the exact field.
+
+    ``slack(ins)`` = smallest ``d - r_shaft - margin`` over the shaft points inside the
+    clearance region when the base is at insertion ``ins`` (m).
+    """
+
+    def __init__(self, field, entry, shaft_radius: float, shaft_length: float,
+                 insertion_range, step: float = SHAFT_STEP):
+        region = np.asarray(field.scenario.clearance_region, float)
+        lo = insertion_range[0] - shaft_length
+        hi = insertion_range[1]
+        self.x = np.arange(lo, hi + step / 2, step)
+        pts = entry.point + self.x[:, None] * entry.direction
+        inside = np.all((pts >= region[0]) & (pts <= region[1]), axis=1) & \
+            (self.x >= -SHAFT_OUTSIDE)
+        slack = np.full(len(self.x), np.inf)
+        if inside.any():
+            pcs = field.point_clearance(pts[inside], shaft_radius)
+            slack[inside] = np.min([pc.slack for pc in pcs.values()], axis=0)
+        self.point_slack = slack
+        self.cummin = np.minimum.accumulate(slack)  # min over shaft positions <= x
+        self.step = step
+
+    def slack(self, insertion: np.ndarray) -> np.ndarray:
+        """(k,) shaft slack, m, for base insertions (k,) m."""
+        idx = np.clip(np.floor((np.asarray(insertion) - self.x[0]) / self.step + 1e-9)
+                      .astype(int), 0, len(self.x) - 1)
+        return self.cummin[idx]
+
+
+class BodyChecker:
+    """Validity of configurations and motions (numpy, batched).
+
+    Parameters
+    ----------
+    fk : BatchFK
+    grid : SlackGrid
+    shaft : ShaftProfile
+    inflate : float, m — clearance kept beyond every margin.
+    resolution : float, m — largest node displacement between checks along a motion.
+    """
+
+    def __init__(self, fk: BatchFK, grid: SlackGrid, shaft: ShaftProfile,
+                 inflate: float = DEFAULT_INFLATE, resolution: float = MOTION_RESOLUTION):
+        self.fk, self.grid, self.shaft = fk, grid, shaft
+        self.inflate, self.resolution = float(inflate), float(resolution)
+        self.state_checks = 0
+        self.motion_checks = 0
+
+    def evaluate(self, q: np.ndarray):
+        """Slack and geometry of configurations (k, 5).
+
+        Returns
+        -------
+        slack : (k,) float, m — min over body and shaft of ``G(p) - r`` (stroke violation:
+            -inf).
+        tip : (k, 3) anatomy m;  nodes : (k, n, 3) anatomy m;  strokes : (k, n_t) m
+        """
+        q = np.atleast_2d(q)
+        tip_b, strokes, nodes_b = self.fk.evaluate(q)
+        nodes = self.fk.to_anatomy(nodes_b)
+        k, n, _ = nodes.shape
+        g = self.grid(nodes.reshape(-1, 3)).reshape(k, n) - self.fk.radius[None, :]
+        slack = np.minimum(g.min(axis=1), self.shaft.slack(q[:, 0]))
+        over = np.any(strokes > self.fk.max_stroke[None, :] + 1e-9, axis=1)
+        slack = np.where(over, -np.inf, slack)
+        self.state_checks += k
+        return slack, self.fk.to_anatomy(tip_b), nodes, strokes
+
+    def valid(self, q: np.ndarray) -> np.ndarray:
+        """(k,) bool."""
+        return self.evaluate(q)[0] >= self.inflate
+
+    def motion(self, q1: np.ndarray, q2: np.ndarray, u_dist: float, max_refine: int = 8) -> bool:
+        """True when the straight motion q1 -> q2 (SI) stays valid (both ends included).
+
+        Samples at most ``resolution`` of node motion apart: start from ``u_dist`` (OMPL
+        distance, mm of body motion by construction) / resolution intervals, then bisect
+        intervals whose largest node displacement exceeds the resolution.
+        """
+        self.motion_checks += 1
+        n = max(1, int(np.ceil(u_dist / (self.resolution * 1e3))))
+        s = np.linspace(0.0, 1.0, n + 1)
+        q1 = np.asarray(q1, float)
+        dq = np.asarray(q2, float) - q1
+        slack, _, nodes, _ = self.evaluate(q1 + s[:, None] * dq)
+        if np.any(slack < self.inflate):
+            return False
+        for _ in range(max_refine):
+            disp = np.linalg.norm(np.diff(nodes, axis=0), axis=2).max(axis=1)
+            bad = np.nonzero(disp > self.resolution)[0]
+            if not len(bad):
+                return True
+            mids = 0.5 * (s[bad] + s[bad + 1])
+            m_slack, _, m_nodes, _ = self.evaluate(q1 + mids[:, None] * dq)
+            if np.any(m_slack < self.inflate):
+                return False
+            s = np.concatenate([s, mids])
+            order = np.argsort(s)
+            s = s[order]
+            nodes = np.concatenate([nodes, m_nodes])[order]
+        return True
