@@ -1,0 +1,115 @@
+"""``tacter plan``: plan an actuation sequence to a scenario target (mm, s at this edge)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from tacter_ctrl.errors import InputError
+
+
+def add_planning_args(p: argparse.ArgumentParser, target_required: bool = True) -> None:
+    """Flags shared by plan / run / demo."""
+    from planners.planner import DEFAULT_PLANNER, DEFAULT_TIME_LIMIT, PLANNERS
+
+    p.add_argument("--planner", default=DEFAULT_PLANNER, choices=PLANNERS,
+                   help=f"OMPL planner (default {DEFAULT_PLANNER})")
+    p.add_argument("--time-limit", type=float, default=DEFAULT_TIME_LIMIT, metavar="S",
+                   help=f"planner time limit in s (default {DEFAULT_TIME_LIMIT:g})")
+    p.add_argument("--seed", type=int, default=1, help="OMPL seed (default 1)")
+    p.add_argument("--tolerance", type=float, default=0.5, metavar="MM",
+                   help="tip tolerance of the goal in mm (default 0.5)")
+
+
+def parse_target(text: str):
+    """NAME -> str; 'X,Y,Z' (mm) -> (3,) m."""
+    from tacter_ctrl.cli.cmd_fk import parse_vector
+
+    if "," in text:
+        v = parse_vector(text, "--target")
+        return tuple(x * 1e-3 for x in v)
+    return text
+
+
+def scenario_path(text: str | None):
+    """A scenario file path, or the name of a shipped scenario (default: typical)."""
+    from pathlib import Path
+
+    from tacter_ctrl.anatomy import DEFAULT_SCENARIO, list_shipped_scenarios, shipped_scenario
+
+    if text is None:
+        return shipped_scenario(DEFAULT_SCENARIO)
+    p = Path(text)
+    if p.is_dir():
+        p = p / "scenario.yaml"
+    if p.exists():
+        return p
+    if text in list_shipped_scenarios():
+        return shipped_scenario(text)
+    raise InputError(f"--scenario {text!r}: no such file, and not a shipped scenario "
+                     f"({', '.join(list_shipped_scenarios())})")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("plan", help="plan a collision-free actuation sequence to a target",
+                       description="Plan with OMPL from the retracted, straight robot to a "
+                       "scenario target (name, or X,Y,Z in mm in the anatomy frame). The whole "
+                       "body must clear every structure by its margin; the path is re-verified "
+                       "every 0.1 mm of tip motion and timed under the rig's actuator limits.")
+    p.add_argument("--scenario", required=True, help="scenario file or shipped scenario name")
+    p.add_argument("--target", required=True, help="target NAME or X,Y,Z (mm, anatomy frame)")
+    p.add_argument("-o", "--output", required=True, metavar="PLAN.json", help="plan file")
+    add_planning_args(p)
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(func=run)
+
+
+def plan_from_args(args, progress=None):
+    """(PlanResult, PlanningProblem) for parsed plan/run/demo arguments."""
+    from planners.pipeline import plan
+    from planners.problem import build_problem
+
+    if not args.tolerance > 0:
+        raise InputError(f"--tolerance must be > 0 mm, got {args.tolerance}")
+    problem = build_problem(scenario_path(args.scenario), parse_target(args.target),
+                            goal_tolerance=args.tolerance * 1e-3, progress=progress)
+    return plan(problem, args.planner, args.seed, args.time_limit, progress=progress), problem
+
+
+def print_summary(result, out=sys.stdout) -> None:
+    from planners.pipeline import summary
+
+    s = summary(result)
+    status = "success" if s["success"] else "FAILED"
+    print(f"{status}: {s['reason']}", file=out)
+    print(f"  target {s['target']} at {s['target_mm']} mm; planner {s['planner']}, seed "
+          f"{s['seed']}", file=out)
+    print(f"  planning time {s['planning_time_s']:.3f} s (total {s['total_time_s']:.3f} s)",
+          file=out)
+    if s["success"]:
+        print(f"  tip path length {s['path_length_tip_mm']:.2f} mm; {s['waypoints']} waypoints, "
+              f"{s['samples']} samples, duration {s['duration_s']:.1f} s", file=out)
+        roles = ", ".join(f"{k} {v:.3f} mm" for k, v in s["min_clearance_mm"].items())
+        print(f"  min clearance per role: {roles}; min margin slack {s['min_slack_mm']:.3f} mm",
+              file=out)
+        print(f"  follow-the-leader deviation {s['follow_leader_deviation_mm']:.3f} mm; goal "
+              f"error {s['goal_error_mm']:.4f} mm; verified {s['verified']}", file=out)
+
+
+def run(args) -> int:
+    from planners.pipeline import summary
+    from planners.plan_file import save_plan
+
+    def progress(msg):
+        if not args.json:
+            print(f"[plan] {msg}", file=sys.stderr)
+
+    result, _ = plan_from_args(args, progress)
+    save_plan(result.plan, args.output)
+    if args.json:
+        print(json.dumps({**summary(result), "plan_file": str(args.output)}))
+    else:
+        print_summary(result)
+        print(f"  plan written to {args.output}")
+    return 0 if result.success else 1

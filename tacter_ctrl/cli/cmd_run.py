@@ -1,0 +1,101 @@
+"""``tacter run``: plan to a target and execute the plan on a rig, writing a report folder."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tacter_ctrl.errors import InputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from tacter_ctrl.cli.cmd_plan import add_planning_args
+
+    p = sub.add_parser("run", help="plan to a target and execute it (report folder)",
+                       description="Plan (as 'tacter plan'), execute on the simulated rig, and "
+                       "write a report folder: plan.json, PNG plots (tip path over the anatomy, "
+                       "clearance over time, actuator traces), scene.glb and report.json.")
+    p.add_argument("--scenario", required=True, help="scenario file or shipped scenario name")
+    p.add_argument("--target", required=True, help="target NAME or X,Y,Z (mm, anatomy frame)")
+    p.add_argument("-o", "--output", default=None, metavar="DIR",
+                   help="report folder (default ./tacter_run_<scenario>_<target>)")
+    p.add_argument("--rig", default="sim", choices=["sim"], help="rig (default: sim)")
+    p.add_argument("--open-loop", action="store_true", help="no tracker, open loop")
+    add_planning_args(p)
+    p.set_defaults(func=run)
+
+
+def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 0) -> int:
+    """Plan, execute on a simulated rig, write the report; shared with ``tacter demo``."""
+    from hardware.sim_rig import SimulatedRig
+    from hardware.sim_tracker import SimulatedTracker
+    from planners.report import write_report
+    from tacter_ctrl.cli.cmd_plan import plan_from_args, print_summary
+
+    result, problem = plan_from_args(args, progress=say)
+    print_summary(result)
+    if not result.success:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        from planners.plan_file import save_plan
+
+        save_plan(result.plan, out_dir / "plan.json")
+        print(f"no plan: nothing executed (plan file {out_dir / 'plan.json'})")
+        return 1
+    from tacter_ctrl.control.executor import execute_plan, plan_axis_targets
+
+    model = problem.model
+    robot = model.robot
+    from hardware.rig_config import rig_config
+
+    cfg = rig_config(robot)
+    start, _ = plan_axis_targets(result.plan.trajectory, cfg)
+    say(f"executing on the simulated rig ({result.plan.trajectory.duration:.1f} s of rig time, "
+        f"{'open' if open_loop else 'closed'} loop)")
+    last = [-1]
+
+    def progress(f):
+        pct = int(f * 10)
+        if pct != last[0]:
+            last[0] = pct
+            say(f"executing {f * 100:3.0f} %")
+
+    rig = SimulatedRig(robot, cfg, seed=sim_seed,
+                       initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
+    with rig:
+        tracker = None if open_loop else SimulatedTracker(rig, seed=sim_seed + 1)
+        if tracker is not None:
+            tracker.connect()
+        try:
+            ex = execute_plan(result.plan, rig, model, tracker=tracker,
+                              closed_loop=not open_loop, scenario=problem.scenario,
+                              progress=progress)
+        finally:
+            if tracker is not None:
+                tracker.close()
+    rep = ex.summary()
+    print(f"execution ({'closed' if ex.closed_loop else 'open'} loop): tip error final "
+          f"{ex.final_error * 1e3:.3f} mm, mean {ex.mean_error * 1e3:.3f} mm, max "
+          f"{ex.max_error * 1e3:.3f} mm; {'completed' if ex.completed else 'STOPPED'}")
+    for f in rep.get("faults", []):
+        print(f"  fault: {f}")
+    say("writing the report")
+    files = write_report(out_dir, result, problem, ex)
+    print(f"report: {out_dir}")
+    for k, v in files.items():
+        print(f"  {k}: {v}")
+    return 0 if ex.completed else 1
+
+
+def run(args) -> int:
+    if args.output is None:
+        name = Path(str(args.scenario)).stem if "/" in str(args.scenario) else args.scenario
+        args.output = f"tacter_run_{name}_{args.target.replace(',', '_')}"
+    out = Path(args.output)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"-o {out}: exists and is not a folder")
+
+    def say(msg):
+        print(f"[run] {msg}", file=sys.stderr, flush=True)
+
+    return plan_and_execute(args, out, say, open_loop=args.open_loop)
