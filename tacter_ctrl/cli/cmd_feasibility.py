@@ -18,10 +18,10 @@ def register(subparsers) -> None:
         "grid:X0,Y0,Z0:X1,Y1,Z1:N or :NX,NY,NZ (a box in the anatomy frame, mm, corners "
         "included).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--scenarios", nargs="+", required=True, metavar="GLOB",
+    p.add_argument("--scenarios", nargs="+", metavar="GLOB",
                    help="scenario files, folders with scenario.yaml, globs, or shipped names "
                    "(typical narrow deviated)")
-    p.add_argument("--targets", action="append", required=True, metavar="NAMES|grid:SPEC",
+    p.add_argument("--targets", action="append", metavar="NAMES|grid:SPEC",
                    help="target spec (repeatable)")
     p.add_argument("--robot", action="append", default=[], metavar="FILE",
                    help="robot variant file (repeatable; default: each scenario's robot)")
@@ -47,7 +47,7 @@ def register(subparsers) -> None:
                    help="closest calls rendered in 3D per scenario in the report")
     p.add_argument("--no-report", action="store_true", help="skip report.html")
     p.add_argument("--report-only", action="store_true",
-                   help="only (re)write the report from DIR/results.sqlite")
+                   help="only (re)write the report from every query in DIR/results.sqlite")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="study folder")
     p.set_defaults(func=run)
@@ -62,15 +62,17 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--workers must be >= 0, got {args.workers}")
     if args.retries < 0:
         raise InputError(f"--retries must be >= 0, got {args.retries}")
+    if args.report_only:
+        from planners.feasibility.report import write_report
+
+        print(write_report(args.output, closest=args.closest))
+        return 0
+    if not args.scenarios or not args.targets:
+        raise InputError("--scenarios and --targets are required (except with --report-only)")
     spec = StudySpec(scenarios=tuple(args.scenarios), targets=tuple(args.targets),
                      robots=tuple(args.robot), planner=args.planner, seed=args.seed,
                      time_limit=args.time_limit, timeout=args.timeout,
                      goal_tolerance=args.goal_tolerance_mm * 1e-3)
-    if args.report_only:
-        from planners.feasibility.report import write_report
-
-        print(write_report(args.output, queries=spec.expand(), closest=args.closest))
-        return 0
     s = run_study(spec, args.output, workers=args.workers, scheduler=args.scheduler,
                   retries=args.retries, retry_failed=args.retry_failed,
                   progress=not args.quiet, report=not args.no_report, closest=args.closest)

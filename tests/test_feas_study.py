@@ -1,0 +1,81 @@
+"""Acceptance: two phantoms x six targets x two robot variants, end to end through the CLI,
+on a local process pool of two workers; a re-run skips everything."""
+
+import csv
+import sqlite3
+
+import pytest
+from tolerances_feas import PLANNED_TARGETS, SINUS_BOX, TIME_LIMIT
+
+from planners.feasibility import ResultStore
+from tacter_ctrl.cli.main import main
+
+ROBOTS = ("scenarios/robots/tacter.yaml", "scenarios/robots/tacter_long_outer.yaml")
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("feas_study")
+    argv = ["feasibility", "--scenarios", "typical", "narrow", "--targets", "all",
+            "--targets", SINUS_BOX, "--workers", "2", "--time-limit", str(TIME_LIMIT),
+            "--timeout", "90", "--quiet", "-o", str(out)]
+    for r in ROBOTS:
+        argv += ["--robot", r]
+    assert main(argv) == 0
+    return out, argv
+
+
+def test_every_query_recorded_with_metrics(study):
+    out, _ = study
+    with ResultStore(out, readonly=True) as st:
+        res = st.results()
+    assert len(res) == 2 * 6 * 2
+    assert {(r.scenario, r.robot) for r in res} == {
+        (s, r) for s in ("typical", "narrow") for r in ("tacter", "tacter_long_outer")}
+    assert all(r.status == "ok" for r in res), [r.reason for r in res if not r.ok]
+    for r in res:
+        if r.target == "prepontine_cistern":
+            assert r.outcome == "unreachable" and not r.planned
+            assert r.ik_tip_error_mm > 5.0
+            assert "unreachable" in r.reason
+        if r.target in PLANNED_TARGETS:
+            assert r.outcome == "planned", (r.scenario, r.target, r.robot, r.reason)
+        if r.planned:
+            assert r.reachable and r.goal_found
+            assert 0 < r.planning_time_s <= TIME_LIMIT + 0.5
+            assert r.tip_error_mm <= 0.5 + 1e-6
+            assert 0.0 <= r.ftl_deviation_mm < 10.0
+            assert set(r.clearance_mm) >= {"pituitary", "carotid_left", "carotid_right"}
+            assert r.min_clearance_mm == pytest.approx(min(r.clearance_mm.values()), abs=1e-3)
+            assert r.closest_structure in r.clearance_mm
+            # the margins the planner keeps: critical 1.5 mm
+            assert r.min_clearance_mm >= 1.5 - 0.05
+            assert len(r.detail["closest"]["nodes_mm"]) > 10
+    # the two workers both took part
+    assert len({r.worker for r in res}) == 2
+
+
+def test_report_csv_and_store(study):
+    out, _ = study
+    html = (out / "report.html").read_text()
+    for name in ("typical", "narrow"):
+        assert (out / "figures" / f"reachability_{name}.png").stat().st_size > 10_000
+        assert f"reachability_{name}.png" in html
+        assert (out / "figures" / f"closest_{name}_1.png").is_file()
+    assert "tacter_long_outer" in html and "Summary per robot variant" in html
+    rows = list(csv.DictReader(open(out / "results.csv")))
+    assert len(rows) == 24
+    con = sqlite3.connect(out / "results.sqlite")
+    assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+
+
+def test_rerun_skips_finished(study, capsys):
+    out, argv = study
+    with ResultStore(out, readonly=True) as st:
+        before = st.raw_rows()
+    assert main(argv + ["--no-report"]) == 0
+    assert "24 already done, 0 run now" in capsys.readouterr().out
+    with ResultStore(out, readonly=True) as st:
+        assert st.raw_rows() == before
+        assert len(st.runs()) == 2

@@ -1,0 +1,10 @@
+"""Limits of the feasibility tests (short, so the set stays within minutes on 2 cores)."""
+
+#: OMPL time limit per query in the tests, s.
+TIME_LIMIT = 1.0
+#: Wall-clock limit per query in the fault tests, s (a hang is cut after this).
+HANG_TIMEOUT = 3.0
+#: Shipped targets known reachable (planned) in the typical and narrow phantoms.
+PLANNED_TARGETS = ("sphenoid_ostium", "sphenoid_sinus_center", "sellar_face")
+#: Box of two points inside the sphenoid sinus (mm): grid:...:2,1,1
+SINUS_BOX = "grid:-2,-70,31:2,-70,31:2,1,1"
