@@ -77,9 +77,10 @@ def plan_from_args(args, progress=None):
     return plan(problem, args.planner, args.seed, args.time_limit, progress=progress), problem
 
 
-def print_summary(result, out=sys.stdout) -> None:
+def print_summary(result, out=None) -> None:
     from planners.pipeline import summary
 
+    out = out or sys.stdout
     s = summary(result)
     status = "success" if s["success"] else "FAILED"
     print(f"{status}: {s['reason']}", file=out)

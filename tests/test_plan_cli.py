@@ -1,0 +1,53 @@
+"""tacter plan / run / demo end to end (in process)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from planners.plan_file import load_plan
+from tacter_ctrl.cli.main import main
+
+
+def test_plan_cli_json(tmp_path, capsys):
+    out = tmp_path / "plan.json"
+    rc = main(["plan", "--scenario", "narrow", "--target", "sphenoid_ostium", "-o", str(out),
+               "--seed", "3", "--json"])
+    assert rc == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["success"] and s["verified"]
+    for key in ("planning_time_s", "path_length_tip_mm", "min_clearance_mm",
+                "follow_leader_deviation_mm"):
+        assert key in s
+    assert set(s["min_clearance_mm"]) == {"free_space", "wall", "critical"}
+    assert load_plan(out).success
+
+
+def test_plan_cli_point_target_and_errors(tmp_path, capsys):
+    out = tmp_path / "p.json"
+    assert main(["plan", "--scenario", "typical", "--target", "4.8,-59.891,31.844", "-o",
+                 str(out)]) == 0
+    assert "follow-the-leader deviation" in capsys.readouterr().out
+    assert main(["plan", "--scenario", "typical", "--target", "nowhere", "-o", str(out)]) == 2
+    assert "unknown target" in capsys.readouterr().err
+    assert main(["plan", "--scenario", "typical", "--target", "500,0,0", "-o", str(out)]) == 2
+    assert "outside the planning bounds" in capsys.readouterr().err
+    rc = main(["plan", "--scenario", "typical", "--target", "prepontine_cistern", "-o",
+               str(out)])
+    assert rc == 1
+    assert "unreachable" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("fast", [True])
+def test_demo_end_to_end(tmp_path, capsys, fast):
+    out = tmp_path / "demo"
+    assert main(["demo", "--fast", "-o", str(out)]) == 0
+    text = capsys.readouterr()
+    assert "report:" in text.out and str(out) in text.err
+    for f in ("plan.json", "tip_path.png", "clearance.png", "actuators.png", "scene.glb",
+              "report.json"):
+        assert (out / f).stat().st_size > 0, f
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["plan"]["success"]
+    assert "final_error_mm" in rep["execution"]
