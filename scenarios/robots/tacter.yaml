@@ -47,7 +47,7 @@ rig:                                     # actuation and sensing (parsed by hard
                              {axis: inner_left, offset_v: 0.25, gain_n_per_v: 6.2845},
                              {axis: inner_right, offset_v: 0.25, gain_n_per_v: 6.2845}]}
   frame_rate_hz: 1000                    # device sensor-frame stream
-  tendon_min_stroke_mm: -0.5             # tendon carriages may back off this far below taut zero
+  tendon_min_stroke_mm: -4.0             # tendon carriages may back off this far below taut zero (slack inner tendon pays out 1-3 mm at IH/IF)
   drive_train: {compliance_um_per_n: 25, backlash_um: 8, friction: 0.06, hysteresis_stroke_um: 40,
                 time_constant_ms: 15, position_gain_per_s: 25}     # simulated rig (ASSUMPTION)
   safety: {heartbeat_timeout_ms: 200, frame_timeout_ms: 200, stall_time_ms: 300, stall_distance_um: 3,

@@ -136,12 +136,22 @@ class TipController:
         over = np.max(np.abs(d) / np.maximum(cap, 1e-15))
         s = 1.0 if over <= 1.0 else 1.0 / over
         a_new = a_old + s * d
-        T = self.kin.tensions(a_new)[0]
         lim = self.o.tension_fraction * self.ceiling
+        T = self.kin.tensions(a_new)[0]
         if np.any(T > lim):
+            # freeze the tendon axes that would pull an over-limit tendon further, keep the
+            # rest of the step (the other axes still correct); refuse only if still over
             T_old = self.kin.tensions(a_old)[0]
             if np.all(T <= T_old + 1e-9):      # releasing is always allowed
                 return a_new, s, "tension"
+            d = a_new - a_old
+            for i, k in self.kin.tendon_axes:
+                if T[k] > lim[k] and d[i] > 0:
+                    d[i] = 0.0
+            a_try = a_old + d
+            T2 = self.kin.tensions(a_try)[0]
+            if np.all((T2 <= lim) | (T2 <= T_old + 1e-9)):
+                return a_try, s, "tension"
             return a_old, 0.0, "tension"
         return a_new, s, "speed" if s < 1.0 else "ok"
 

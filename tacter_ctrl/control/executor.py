@@ -47,7 +47,12 @@ class ExecutionOptions:
     to reach the first sample; approach_tolerance : m (rad) per axis to call it reached;
     slack_margin : m extra pay-out of tendons the plan leaves at zero tension;
     acquire_time : s the closed loop holds the first sample before the run (estimator
-    convergence and the first correction; not scored).
+    convergence and the first correction; not scored);
+    reconfigure : closed loop re-plans the base roll (outer loop,
+    :class:`~tacter_ctrl.control.reconfigure.RollScheduler`) when the rig has a roll axis;
+    hold_tolerance, hold_settle : after ``acquire_time`` and the time the roll stage needs to
+    reach the outer loop's start roll, the start hold ends once the estimated tip is within
+    ``hold_tolerance`` m of the first sample, or ``hold_settle`` s later, or at ``max_hold`` s.
     """
 
     control_rate: float = 200.0
@@ -56,7 +61,11 @@ class ExecutionOptions:
     approach_timeout: float = 60.0
     approach_tolerance: float = 5e-6
     slack_margin: float = 0.0
-    acquire_time: float = 1.5
+    acquire_time: float = 1.0
+    reconfigure: bool = True
+    hold_tolerance: float = 0.15e-3
+    hold_settle: float = 1.0
+    max_hold: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -267,14 +276,46 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                 raise ExecutionError(f"the rig did not reach the plan's first sample within "
                                      f"{opts.approach_timeout:.0f} s")
         rig.wait(0.2)
+        sched = None
+        hold = 0.0
         if loop is not None:
-            # acquire: hold the first sample closed loop until the estimator has converged
+            # start hold: closed loop at the first sample (not scored) -- the estimator
+            # converges, the outer loop picks the start roll, the rig rolls there and settles
             loop.start(targets[0])
-            tip0 = np.asarray(tr.tip_base[0], dtype=float)
+            tip_ref = np.asarray(tr.tip_base, dtype=float)
+            if opts.reconfigure and "base_roll" in loop.kin.base_axes:
+                from tacter_ctrl.control.reconfigure import RollScheduler
+
+                sched = RollScheduler(loop.kin, cfg, t_plan, targets, tip_ref)
             t_acq = rig.now()
-            while rig.now() - t_acq < opts.acquire_time:
-                send(loop.step(targets[0], tip0))
+            ir = loop.kin.base_axes.get("base_roll")
+            roll_since = None
+            err = float("nan")
+            while True:
+                th = rig.now() - t_acq
+                ff0 = targets[0].copy()
+                if sched is not None and th >= opts.acquire_time:
+                    if sched.due(th):
+                        sched.plan(th, loop.estimator.bias, None)
+                    ff0[ir] = sched.roll[0]
+                send(loop.step(ff0, tip_ref[0]))
                 rig.wait(dtc)
+                if th >= opts.acquire_time:
+                    err = np.linalg.norm(loop.estimated_tip() - tip_ref[0])
+                    if roll_since is None:
+                        # the roll travel to the start roll, then hold_settle to settle
+                        travel = 0.0 if sched is None else abs(ff0[ir] - targets[0][ir])
+                        roll_since = th + (0.0 if sched is None else travel / sched.omega)
+                    if th >= roll_since + opts.hold_settle or (
+                            err <= opts.hold_tolerance and th >= roll_since):
+                        break
+                if th >= opts.max_hold:
+                    notes.append(f"start hold ended at its {opts.max_hold:.1f} s limit with "
+                                 f"the estimated tip {err * 1e3:.2f} mm from the first sample")
+                    break
+            hold = rig.now() - t_acq
+            notes.append(f"start hold (closed loop at the first sample, not scored): "
+                         f"{hold:.2f} s")
         if tracker is not None and loop is None:
             tracker.read()
         take_events()
@@ -294,8 +335,11 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                 break
             ff = _interp_rows(t_plan, targets, t + lead)
             if loop is not None:
-                tip_ref = _interp_rows(t_plan, np.asarray(tr.tip_base), t + lead)
-                cmd = loop.step(ff, tip_ref)
+                if sched is not None:
+                    if sched.due(t):
+                        sched.plan(t, loop.estimator.bias, float(loop.command[ir]))
+                    ff[ir] = sched.roll_at(t + lead)
+                cmd = loop.step(ff, _interp_rows(t_plan, tip_ref, t + lead))
             else:
                 cmd = ff
                 if tracker is not None:
@@ -316,6 +360,11 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
         if loop is not None:
             estimated[-1] = loop.estimated_tip()
             notes.extend(loop.notes())
+            if sched is not None:
+                notes.append(f"roll re-planned {sched.replans} times (outer loop "
+                             f"{1.0 / sched.o.replan_period:.0f} Hz); roll "
+                             f"{np.degrees(sched.roll.min()):.1f}..."
+                             f"{np.degrees(sched.roll.max()):.1f} deg")
     except (RigFault, SafetyViolation) as exc:
         completed = False
         notes.append(f"stopped: {exc}")

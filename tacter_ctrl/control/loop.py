@@ -121,6 +121,11 @@ class ClosedLoop:
         self.estimator.set_command(self._cmd)
         return st.command
 
+    @property
+    def command(self) -> np.ndarray:
+        """(n_axes,) the last command sent (m / rad)."""
+        return self._cmd.copy()
+
     def estimated_tip(self) -> np.ndarray:
         return self.estimator.tip()
 

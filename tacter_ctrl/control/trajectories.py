@@ -98,14 +98,14 @@ def _stroke_at_tension(model, translation: float, tendon: str, tension: float,
 
 def paper_configurations(model, n_poses: int = 30, duration: float = 6.0,
                          tension_cap: float = 5.0, outer_bent_tension: float = 4.0,
-                         max_inner_stroke: float = 3.8e-3, min_stroke: float = -0.4e-3
+                         max_inner_stroke: float = 3.8e-3, min_stroke: float = -3.9e-3
                          ) -> dict[str, SimplePlan]:
     """The paper's twelve TACTER configurations (``"OS-IN-L"`` ... ``"OB-IF-R"``).
 
     Each loads one inner tendon in ``n_poses`` samples over ``duration`` s up to its maximum
     stroke or ``tension_cap`` N (whichever comes first), the outer tendon held at 0 or
     ``outer_bent_tension`` N. The opposite inner tendon pays out along its free path but not
-    below ``min_stroke`` (the rig's carriages stop at -0.5 mm): beyond it, it goes taut and
+    below ``min_stroke`` (the rig's carriages stop at -4 mm): beyond it, it goes taut and
     the nominal model includes that antagonism.
     """
     names = model.robot.tendon_names

@@ -1,0 +1,199 @@
+"""Outer correction loop: re-plan the base roll so the bending plane contains the corrected tip.
+
+Why: TACTER bends in one plane only (the outer tendon and both inner tendons lie in the x-z
+plane of the rolled base), so its tip is always on the half-plane at the base roll ``phi``:
+tip_xy = m (cos phi, sin phi), m the signed in-plane deflection. A model error that puts the
+true tip off that plane (the simulated true base is tilted 1.3 deg: ~0.9 mm in y at 30-60 mm)
+cannot be removed by a small actuator motion when the robot is straight (the roll has no lever
+arm) -- the local DLS Jacobian is rank-deficient there. Only a roll + bend reconfiguration
+reaches it, and the roll is slow (20 deg/s stage), so it must be planned ahead.
+
+:class:`RollScheduler` re-plans, at a low rate (``replan_period``, default 0.2 s = 5 Hz), the
+roll over the rest of the trajectory for the bias-corrected targets ``p*_k = p_ref_k - b``
+(``b`` the estimator's model-error bias) by dynamic programming on a roll grid::
+
+    minimise  sum_k  e_k^2 + w_over max(0, e_k - e_cap)^2
+                     + w_rate (phi_k - phi_{k-1})^2 + w_plan (phi_k - phi_plan_k)^2
+    s.t.      |phi_k - phi_{k-1}| <= omega (t_k - t_{k-1}),   phi_k in the roll travel
+    e_k(phi)^2 = perp^2 + (along - clip(along, m_min_k, m_max_k))^2
+    perp  = -sin(phi) x*_k + cos(phi) y*_k ,  along = cos(phi) x*_k + sin(phi) y*_k
+
+with ``[m_min_k, m_max_k]`` the in-plane deflection the tendons can reach at sample k's
+translation (nominal model at ``tension_fraction`` of each tendon's ceiling). The first re-plan
+(at the start hold) may choose any start roll; later ones start from the roll commanded now.
+The fast DLS loop (:class:`~tacter_ctrl.control.controller.TipController`) then corrects the
+in-plane deflection and the residual roll locally, where its Jacobian is well conditioned.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["RollScheduler", "RollSchedulerOptions"]
+
+
+@dataclass(frozen=True)
+class RollSchedulerOptions:
+    """Outer-loop settings (SI).
+
+    grid_step : rad of the roll grid; speed_fraction : of the stage's roll speed the schedule
+    may use (the rest is left to the servo lag and the DLS); replan_period : s between re-plans;
+    rate_weight : m^2 per rad^2 of roll change (smoothness); plan_weight : m^2 per rad^2 of
+    deviation from the plan's roll (tie-break where the roll does not matter);
+    tension_fraction : of each ceiling used for the reach; margin : rad kept from the travel;
+    error_cap : m, predicted errors beyond it cost ``over_weight`` times more (keeps the max
+    error down, e.g. at the start of a trajectory that bends away from the error).
+    """
+
+    grid_step: float = math.radians(1.0)
+    speed_fraction: float = 0.7
+    replan_period: float = 0.2
+    rate_weight: float = 1e-8
+    plan_weight: float = 1e-9
+    tension_fraction: float = 0.75
+    margin: float = math.radians(2.0)
+    error_cap: float = 0.5e-3
+    over_weight: float = 50.0
+
+
+class RollScheduler:
+    """Roll schedule for a trajectory, re-planned from the estimator's bias.
+
+    Parameters
+    ----------
+    kin : TipKinematics (nominal model, rig axes; must have a ``base_roll`` axis).
+    cfg : RigConfig (roll travel and speed, tension ceilings).
+    t_plan : (n,) s; targets : (n, n_axes) plan axis positions; tip_ref : (n, 3) m, base frame.
+    options : RollSchedulerOptions.
+    """
+
+    def __init__(self, kin, cfg, t_plan, targets, tip_ref,
+                 options: RollSchedulerOptions | None = None):
+        self.o = options or RollSchedulerOptions()
+        self.kin = kin
+        self.t = np.asarray(t_plan, dtype=float)
+        self.targets = np.asarray(targets, dtype=float)
+        self.tip_ref = np.asarray(tip_ref, dtype=float)
+        n = len(self.t)
+        if self.targets.shape[0] != n or self.tip_ref.shape != (n, 3):
+            raise ValueError("t_plan (n,), targets (n, n_axes) and tip_ref (n, 3) disagree")
+        self.i_roll = kin.base_axes["base_roll"]
+        ax = cfg.axes[self.i_roll]
+        self.lo = ax.min + self.o.margin
+        self.hi = ax.max - self.o.margin
+        self.omega = self.o.speed_fraction * float(cfg.axis_max_speed[self.i_roll])
+        self.grid = np.arange(self.lo, self.hi + 1e-12, self.o.grid_step)
+        self.reach = self._reach(cfg)
+        self.roll = self.targets[:, self.i_roll].copy()
+        self.replans = 0
+        self._last = -math.inf
+
+    # -- reach -------------------------------------------------------------------------------
+    def _reach(self, cfg) -> np.ndarray:
+        """(n, 2) m: in-plane deflection range [m_min, m_max] at each sample's translation."""
+        kin = self.kin
+        names = list(kin.robot.tendon_names)
+        ceil = np.zeros(kin.n_t)
+        for a in cfg.axes:
+            if a.kind == "tendon":
+                ceil[names.index(a.target)] = cfg.tension_ceiling(a.name)
+        ceil *= self.o.tension_fraction
+        tubes = kin.robot.tubes
+        # per tube: the tendons pulling toward +x (angle ~0) and toward -x (angle ~pi)
+        plus = np.zeros(kin.n_t)
+        minus = np.zeros(kin.n_t)
+        for k, td in enumerate(kin.robot.tendons):
+            c = math.cos(float(getattr(td, "angle", 0.0)))
+            (plus if c >= 0 else minus)[k] = ceil[k]
+        cache: dict = {}
+        out = np.zeros((len(self.t), 2))
+        for k, row in enumerate(self.targets):
+            trans = {tubes[j].name: float(row[i]) for i, j in kin.trans_axes}
+            key = tuple(round(v, 4) for v in trans.values())
+            if key not in cache:
+                xs = []
+                for T in (plus, minus):
+                    a = kin.axis_positions(T, trans)
+                    xs.append(float(kin.tip(a)[0]))
+                cache[key] = (min(xs + [0.0]), max(xs + [0.0]))
+            out[k] = cache[key]
+        return out
+
+    # -- planning ----------------------------------------------------------------------------
+    def errors(self, bias, roll: np.ndarray | None = None) -> np.ndarray:
+        """(n,) m: predicted off-plane + out-of-reach error of a roll schedule (default: the
+        present one) for the corrected targets ``tip_ref - bias``."""
+        roll = self.roll if roll is None else np.asarray(roll, dtype=float)
+        p = self.tip_ref - np.asarray(bias, dtype=float)
+        return np.sqrt(self._cost(p[:, 0:1], p[:, 1:2], self.reach, roll[:, None]))[:, 0]
+
+    @staticmethod
+    def _cost(x, y, reach, phi):
+        c, s = np.cos(phi), np.sin(phi)
+        perp = -s * x + c * y
+        along = c * x + s * y
+        out = along - np.clip(along, reach[:, 0:1], reach[:, 1:2])
+        return perp ** 2 + out ** 2
+
+    def due(self, t: float) -> bool:
+        """True when a re-plan is due at plan time ``t``."""
+        return t - self._last >= self.o.replan_period - 1e-9
+
+    def plan(self, t_now: float, bias, roll_now: float | None = None) -> np.ndarray:
+        """Re-plan the roll of every sample after ``t_now`` (plan time, s).
+
+        bias : (3,) m, the estimator's model-error tip offset (base frame);
+        roll_now : rad, the roll commanded now (None: the start is free -- the start hold
+        will reach it). Returns the schedule (n,) rad (also kept in :attr:`roll`).
+        """
+        o = self.o
+        self._last = t_now
+        self.replans += 1
+        k0 = int(np.searchsorted(self.t, t_now, side="right")) if roll_now is not None else 0
+        if k0 >= len(self.t):
+            return self.roll
+        p = self.tip_ref[k0:] - np.asarray(bias, dtype=float)
+        g = self.grid
+        cost = self._cost(p[:, 0:1], p[:, 1:2], self.reach[k0:], g[None, :])
+        over = np.maximum(np.sqrt(cost) - o.error_cap, 0.0)
+        cost = cost + o.over_weight * over ** 2
+        cost += o.plan_weight * (g[None, :] - self.targets[k0:, self.i_roll:self.i_roll + 1]) ** 2
+        n, G = cost.shape
+        back = np.zeros((n, G), dtype=np.int32)
+        idx = np.arange(G)
+        if roll_now is None:
+            acc = cost[0].copy()
+        else:
+            dt0 = max(self.t[k0] - t_now, 0.0)
+            ok = np.abs(g - roll_now) <= self.omega * dt0 + o.grid_step
+            if not ok.any():
+                ok[np.argmin(np.abs(g - roll_now))] = True
+            acc = np.where(ok, cost[0] + o.rate_weight * (g - roll_now) ** 2, np.inf)
+        for k in range(1, n):
+            w = int(math.floor(self.omega * (self.t[k0 + k] - self.t[k0 + k - 1]) / o.grid_step))
+            best = np.full(G, np.inf)
+            arg = idx.copy()
+            for d in range(-w, w + 1):
+                src = idx + d
+                valid = (src >= 0) & (src < G)
+                cand = np.full(G, np.inf)
+                cand[valid] = acc[src[valid]] + o.rate_weight * (d * o.grid_step) ** 2
+                better = cand < best
+                best[better] = cand[better]
+                arg[better] = src[better]
+            back[k] = arg
+            acc = best + cost[k]
+        j = int(np.argmin(acc))
+        path = np.zeros(n, dtype=int)
+        for k in range(n - 1, -1, -1):
+            path[k] = j
+            j = back[k, j]
+        self.roll[k0:] = g[path]
+        return self.roll
+
+    def roll_at(self, t: float) -> float:
+        """Scheduled roll (rad) at plan time ``t`` (linear between samples)."""
+        return float(np.interp(t, self.t, self.roll))
