@@ -1,0 +1,63 @@
+"""The Dask path: join an in-process LocalCluster (loopback) by address, run a small study
+with the real planner; a raising query is recorded and a Python hang in a Dask worker thread
+hits its deadline."""
+
+import time
+
+import pytest
+from tolerances_feas import TIME_LIMIT
+
+from planners.feasibility import ResultStore, StudySpec, run_query, run_study
+from planners.feasibility.execution import DaskBackend, make_backend
+
+
+def dask_faults(q):
+    if q.target == "sellar_face":
+        raise ValueError("injected dask failure")
+    if q.target == "prepontine_cistern":
+        while True:           # pure-Python hang inside a worker thread
+            sum(range(1000))
+    return run_query(q)
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
+                      host="127.0.0.1",
+                      dashboard_address=None) as c:
+        yield c
+
+
+def test_study_on_a_dask_cluster(cluster, tmp_path, monkeypatch):
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.scheduler_address)
+    backend = make_backend(workers=2)            # the environment variable wins
+    assert isinstance(backend, DaskBackend) and backend.slots == 2
+    spec = StudySpec(scenarios=("typical",), targets=("all",), time_limit=TIME_LIMIT,
+                     timeout=6.0)
+    t0 = time.perf_counter()
+    try:
+        s = run_study(spec, tmp_path, backend=backend, query_fn=dask_faults, progress=False,
+                      report=False)
+    finally:
+        backend.close()
+    assert time.perf_counter() - t0 < 90
+    assert (s.ran, s.failed) == (4, 2)
+    with ResultStore(tmp_path, readonly=True) as st:
+        res = {r.target: r for r in st.results()}
+    for t in ("sphenoid_ostium", "sphenoid_sinus_center"):
+        assert res[t].outcome == "planned" and res[t].status == "ok"
+    assert res["sellar_face"].status == "error" and res["sellar_face"].attempts == 2
+    assert "ValueError: injected dask failure" in res["sellar_face"].reason
+    assert res["prepontine_cistern"].status == "timeout"
+    assert res["prepontine_cistern"].attempts == 2
+    assert s.executor.startswith(f"dask {cluster.scheduler_address}")
+
+
+def test_scheduler_flag_reaches_the_cluster(cluster, tmp_path):
+    spec = StudySpec(scenarios=("typical",), targets=("sphenoid_ostium",),
+                     time_limit=TIME_LIMIT, timeout=60)
+    s = run_study(spec, tmp_path, scheduler=cluster.scheduler_address, progress=False,
+                  report=False)
+    assert (s.ran, s.planned) == (1, 1)
