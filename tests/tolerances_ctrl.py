@@ -11,3 +11,10 @@ BIAS_WITH_OUTLIERS_M = 0.4e-3
 DROPOUT_DEVIATION_M = 3e-3
 #: base-insertion axis: the true tip follows the stage (m)
 BASE_FOLLOW_M = 5e-6
+#: teleop: commanded 1 mm/s for 1 s -> distance moved (mm), direction cosine to the command
+TELEOP_DISTANCE_RANGE = (0.6, 1.5)
+TELEOP_DIRECTION_COS = 0.9
+#: teleop: tip drift while holding on input timeout (0.65 s window), m
+TELEOP_HOLD_DRIFT_M = 0.25e-3
+#: closed-loop target reached through the OpenIGTLink bridge: setpoint equals the sent point
+IGTL_POINT_M = 1e-6

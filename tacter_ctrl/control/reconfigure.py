@@ -49,14 +49,14 @@ class RollSchedulerOptions:
     """
 
     grid_step: float = math.radians(1.0)
-    speed_fraction: float = 0.7
+    speed_fraction: float = 0.9
     replan_period: float = 0.2
     rate_weight: float = 1e-8
     plan_weight: float = 1e-9
     tension_fraction: float = 0.75
     margin: float = math.radians(2.0)
-    error_cap: float = 0.5e-3
-    over_weight: float = 50.0
+    error_cap: float = 0.3e-3
+    over_weight: float = 2000.0
 
 
 class RollScheduler:
@@ -110,16 +110,24 @@ class RollScheduler:
             (plus if c >= 0 else minus)[k] = ceil[k]
         cache: dict = {}
         out = np.zeros((len(self.t), 2))
+        levels = np.linspace(0.0, 1.0, 7)[1:]
+        ir = self.i_roll
         for k, row in enumerate(self.targets):
             trans = {tubes[j].name: float(row[i]) for i, j in kin.trans_axes}
             key = tuple(round(v, 4) for v in trans.values())
             if key not in cache:
-                xs = []
+                # the tip's x over a tension sweep toward +x and toward -x (a strongly bent
+                # robot curls: x is not monotone in the tension)
+                xs = [0.0]
                 for T in (plus, minus):
-                    a = kin.axis_positions(T, trans)
-                    xs.append(float(kin.tip(a)[0]))
-                cache[key] = (min(xs + [0.0]), max(xs + [0.0]))
-            out[k] = cache[key]
+                    for f in levels:
+                        xs.append(float(kin.tip(kin.axis_positions(f * T, trans))[0]))
+                cache[key] = (min(xs), max(xs))
+            lo, hi = cache[key]
+            # the plan's own tip is reachable: its in-plane deflection at the plan's roll
+            phi = row[ir]
+            m = math.cos(phi) * self.tip_ref[k, 0] + math.sin(phi) * self.tip_ref[k, 1]
+            out[k] = (min(lo, m), max(hi, m))
         return out
 
     # -- planning ----------------------------------------------------------------------------

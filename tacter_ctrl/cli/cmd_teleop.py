@@ -1,0 +1,191 @@
+"""``tacter teleop --scenario FILE [--rig sim] [--input keyboard|script:FILE] [--frame base|camera]
+[--igtl HOST:PORT]``: drive the tip by hand, closed loop, with the anatomy's virtual fixtures.
+
+Keyboard (terminal UI, curses): a/d -x/+x, s/w -y/+y, f/r -z/+z (advance), +/- speed, c base /
+camera frame, space hold, q quit. Releasing the keys holds the tip after 0.3 s. With
+``--input script:FILE`` (JSON list of ``{"t0_s", "t1_s", "velocity_mm_s", "frame"}``) the
+session runs headless unless ``--ui`` is given, printing a status line twice a second.
+``--igtl`` streams the tip (TRANSFORM) and shape (POINT list) to a 3D Slicer OpenIGTLink
+server and takes ``TACTER_Target`` POINT messages as targets (loopback: ``127.0.0.1:18944``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+from tacter_ctrl.errors import InputError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("teleop", help="teleoperate the tip (terminal UI, closed loop)",
+                       description="Tip velocity teleoperation on the rig (simulated by "
+                       "default): closed loop on the EM tracker, virtual fixtures from the "
+                       "scenario's anatomy, input timeout -> hold.")
+    p.add_argument("--scenario", help="scenario file (YAML; anatomy for the virtual fixture)")
+    p.add_argument("--rig", default="sim", choices=["sim"], help="rig (simulated)")
+    p.add_argument("--input", default="keyboard",
+                   help="'keyboard' (terminal UI) or 'script:FILE' (JSON velocity segments)")
+    p.add_argument("--frame", default="base", choices=["base", "camera"],
+                   help="frame of the velocity commands (camera: the tip frame)")
+    p.add_argument("--igtl", metavar="HOST:PORT",
+                   help="stream to / take targets from a 3D Slicer OpenIGTLink server")
+    p.add_argument("--speed", type=float, default=1.0, help="keyboard tip speed, mm/s")
+    p.add_argument("--timeout", type=float, default=0.3, help="input timeout -> hold, s")
+    p.add_argument("--duration", type=float, help="stop after this many s")
+    p.add_argument("--ui", action="store_true", help="terminal UI with a scripted input too")
+    p.add_argument("--robot", help="robot file (default: shipped TACTER)")
+    p.add_argument("--seed", type=int, default=0, help="simulation seed")
+    p.add_argument("--translation", type=float, default=20.0,
+                   help="start inner translation, mm (a straight robot cannot move sideways)")
+    p.add_argument("--insertion", type=float, default=0.0, help="start base insertion, mm")
+    p.set_defaults(func=run)
+
+
+def _parse_igtl(s: str):
+    host, _, port = s.rpartition(":")
+    try:
+        return host or "127.0.0.1", int(port)
+    except ValueError:
+        raise InputError(f"--igtl {s!r}: expected HOST:PORT, e.g. 127.0.0.1:18944") from None
+
+
+def status_lines(st, width: int = 100) -> list[str]:
+    """Text of the terminal UI for a :class:`TeleopStatus` (mm, N)."""
+    if st is None:
+        return ["starting..."]
+    mm = lambda v: " ".join(f"{x * 1e3:8.2f}" for x in v)   # noqa: E731
+    lines = [f"TACTER teleop  t {st.t:7.2f} s   frame {st.frame:6s}   "
+             f"{'HOLD (no input)' if st.holding else 'moving'}",
+             f"tip (est)  mm {mm(st.tip)}"]
+    if st.tip_true is not None:
+        lines.append(f"tip (true) mm {mm(st.tip_true)}")
+    lines.append(f"setpoint   mm {mm(st.desired)}   tracking error {st.error * 1e3:6.2f} mm")
+    c = st.clearance
+    lines.append(f"clearance to the nearest critical structure: "
+                 f"{'n/a (no anatomy)' if not math.isfinite(c) else f'{c * 1e3:6.2f} mm'}"
+                 f"   limit: {st.reason} (scale {st.scale:4.2f})")
+    lines.append("axes  " + "  ".join(f"{x * 1e3:7.3f}" for x in st.positions)
+                 + "   (mm; roll in mrad)")
+    lines.append("tension N " + " ".join(f"{x:5.2f}" for x in st.tensions))
+    if st.target is not None:
+        lines.append(f"target     mm {mm(st.target)}")
+    lines.append("faults: " + ("; ".join(st.faults) if st.faults else "none"))
+    lines.append("keys: a/d x  s/w y  f/r z  +/- speed  c frame  space hold  q quit")
+    return [ln[:width - 1] for ln in lines]
+
+
+def run(args) -> int:
+    from hardware.rig_config import rig_config
+    from hardware.sim_rig import SimulatedRig
+    from hardware.sim_tracker import SimulatedTracker
+    from tacter_ctrl.control.teleop import (
+        KeyboardInput,
+        ScriptedInput,
+        TeleopOptions,
+        TeleopSession,
+    )
+    from tacter_ctrl.model import TactModel
+    from tacter_ctrl.robot_file import load_robot
+
+    scenario = None
+    if args.scenario:
+        from tacter_ctrl.anatomy import load_scenario
+
+        scenario = load_scenario(args.scenario)
+    robot = load_robot(args.robot)
+    model = TactModel(robot)
+    cfg = rig_config(robot)
+    start = dict.fromkeys(cfg.axis_names, 0.0)
+    if "inner_translation" in start:
+        start["inner_translation"] = args.translation * 1e-3
+    if "base_insertion" in start:
+        start["base_insertion"] = args.insertion * 1e-3
+    keyboard = args.input == "keyboard"
+    if not keyboard and not args.input.startswith("script:"):
+        raise InputError(f"--input {args.input!r}: 'keyboard' or 'script:FILE'")
+    keys: list[str] = []
+    if keyboard:
+        source = KeyboardInput(lambda: [keys.pop(0) for _ in range(len(keys))],
+                               speed=args.speed * 1e-3, frame=args.frame)
+    else:
+        source = ScriptedInput.from_file(args.input[len("script:"):])
+    bridge = None
+    if args.igtl:
+        from tacter_ctrl.control.igtl_bridge import IGTLBridge
+
+        host, port = _parse_igtl(args.igtl)
+        pose = None if scenario is None else scenario.entry.base_pose(0.0, 0.0)
+        bridge = IGTLBridge(host, port, anatomy_T_base=pose).connect()
+    opts = TeleopOptions(input_timeout=args.timeout)
+    with SimulatedRig(robot, cfg, seed=args.seed, initial_positions=start) as rig, \
+            SimulatedTracker(rig, seed=args.seed + 1) as tracker:
+        session = TeleopSession(rig, model, tracker, scenario, source, opts, bridge=bridge)
+        try:
+            if keyboard or args.ui:
+                import curses
+
+                curses.wrapper(_ui, session, keys if keyboard else None, args.duration)
+            else:
+                _headless(session, args.duration)
+        finally:
+            if bridge is not None:
+                bridge.close()
+    st = session.status
+    if st is not None:
+        print(f"teleop ended at t {st.t:.2f} s: tip {np.round(st.tip * 1e3, 2).tolist()} mm, "
+              f"faults {len(session.faults)}")
+    return 1 if any("fault" in f for f in session.faults) else 0
+
+
+def _headless(session, duration) -> None:
+    session.start()
+    nxt = [0.0]
+
+    def show(st):
+        if st.t >= nxt[0]:
+            nxt[0] = st.t + 0.5
+            c = st.clearance
+            print(f"t {st.t:6.2f} s tip {np.round(st.tip * 1e3, 2).tolist()} mm "
+                  f"err {st.error * 1e3:.2f} mm clear "
+                  f"{c * 1e3 if math.isfinite(c) else float('nan'):.2f} mm "
+                  f"{'HOLD' if st.holding else 'move'} {st.reason}", flush=True)
+
+    session.run(duration=duration, on_tick=show)
+
+
+def _ui(stdscr, session, keys, duration) -> None:
+    import curses
+
+    curses.curs_set(0)
+    stdscr.nodelay(True)
+    stdscr.addstr(0, 0, "TACTER teleop: settling the estimator...")
+    stdscr.refresh()
+    session.start()
+    wall0, sim0 = time.perf_counter(), session.rig.now()
+    next_draw = 0.0
+    while True:
+        while True:
+            ch = stdscr.getch()
+            if ch == -1:
+                break
+            if keys is not None and 0 <= ch < 256:
+                keys.append(chr(ch))
+        if not session.tick():
+            break
+        sim = session.rig.now() - sim0
+        if duration is not None and sim >= duration:
+            break
+        lag = sim - (time.perf_counter() - wall0)       # pace the simulation to wall time
+        if lag > 0:
+            time.sleep(lag)
+        if sim >= next_draw:
+            next_draw = sim + 0.1
+            h, w = stdscr.getmaxyx()
+            stdscr.erase()
+            for i, ln in enumerate(status_lines(session.status, w)[:h]):
+                stdscr.addstr(i, 0, ln)
+            stdscr.refresh()
