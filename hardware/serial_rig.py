@@ -228,7 +228,6 @@ class SerialRig(Rig):
             return
         age = time.monotonic() - self._frame_wall
         if age > self.frame_timeout:
-            self._timed_out = True
             try:
                 self._write(protocol.Stop())
             except Exception:   # noqa: BLE001 - the event says what happened
@@ -243,6 +242,8 @@ class SerialRig(Rig):
                     self.recorder.event(ev)
                 if self._latched is None:
                     self._latched = ev
+            # Only now do read()/command() raise: the event is already there to be read.
+            self._timed_out = True
 
     def _wait_ack(self, seq: int) -> protocol.Ack:
         deadline = time.monotonic() + self.ack_timeout
