@@ -88,3 +88,83 @@ def test_paper_configurations_closed_loop(env, name):
     assert res.completed
     assert res.mean_error <= CLOSED_LOOP_MEAN_M, res.summary()
     assert res.max_error <= CLOSED_LOOP_MAX_M, res.summary()
+
+
+class _DropoutTracker:
+    """A tracker whose samples are all gaps for ``duration`` s of rig time once ``arm`` is
+    called (a 2 s EM dropout: sensor cable, field generator off)."""
+
+    def __init__(self, inner, rig, duration=2.0):
+        self.inner, self.rig, self.duration = inner, rig, duration
+        self.window = None
+
+    def arm(self):
+        if self.window is None:
+            t = self.rig.now()
+            self.window = (t, t + self.duration)
+
+    def read(self):
+        import dataclasses
+
+        out = []
+        for fr in self.inner.read():
+            if self.window is not None and self.window[0] <= fr.t < self.window[1]:
+                fr = dataclasses.replace(fr, valid=False, position=np.full(3, np.nan))
+            out.append(fr)
+        return out
+
+
+def test_closed_loop_tracker_dropout_bounded(env):
+    """2 s EM dropout in the middle of a bent trajectory: the loop runs on encoders, tension
+    sensors and the model (bias held, covariance inflated); the true tip stays within
+    ``DROPOUT_DEVIATION_M`` of the plan during the gap and re-converges afterwards."""
+    robot, model, cfg, plans = env
+    plan = plans["OB-IH-L"]
+    with _rig(robot, cfg, plan) as rig, SimulatedTracker(rig, seed=1) as tr:
+        drop = _DropoutTracker(tr, rig)
+        res = execute_plan(plan, rig, model, tracker=drop,
+                           progress=lambda f: drop.arm() if f >= 0.2 else None)
+    assert res.completed and drop.window is not None
+    t = res.t
+    n_gap = "gaps" in " ".join(res.notes)
+    assert n_gap
+    # plan time of the window: the progress callback armed it at 20 % of the run
+    during = res.errors[(t >= 0.2 * t[-1]) & (t <= 0.2 * t[-1] + 2.0)]
+    assert during.size > 5
+    assert np.max(during) <= DROPOUT_DEVIATION_M, np.max(during)
+    assert res.max_error <= DROPOUT_DEVIATION_M
+    assert res.final_error <= CLOSED_LOOP_MAX_M                # re-acquired after the gap
+
+
+@pytest.fixture(scope="module")
+def phantom_plans():
+    """One plan per shipped phantom (planners: RRTConnect to the sphenoid ostium)."""
+    try:
+        from planners.pipeline import plan as make_plan
+        from planners.problem import build_problem
+    except ImportError as exc:        # pragma: no cover - planners not installed
+        pytest.skip(f"planners unavailable: {exc}")
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "scenarios" / "phantoms"
+    out = {}
+    for ph in ("typical", "narrow", "deviated"):
+        pb = build_problem(root / ph / "scenario.yaml", "sphenoid_ostium")
+        r = make_plan(pb, seed=1, time_limit=10.0)
+        assert r.success, f"{ph}: {r.reason}"
+        out[ph] = r.plan
+    return out
+
+
+@pytest.mark.parametrize("phantom", ["typical", "narrow", "deviated"])
+def test_phantom_plan_closed_loop(env, phantom_plans, phantom):
+    robot, model, cfg, _ = env
+    from tacter_ctrl.anatomy import load_scenario
+
+    plan = phantom_plans[phantom]
+    scenario = load_scenario(plan.scenario)
+    with _rig(robot, cfg, plan) as rig, SimulatedTracker(rig, seed=1) as tr:
+        res = execute_plan(plan, rig, model, tracker=tr, scenario=scenario)
+    assert res.completed, res.summary()
+    assert res.mean_error <= CLOSED_LOOP_MEAN_M, res.summary()
+    assert res.max_error <= CLOSED_LOOP_MAX_M, res.summary()

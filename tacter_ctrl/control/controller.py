@@ -44,7 +44,9 @@ class ControllerOptions:
     tension_fraction : of the tension ceiling the model may reach;
     singular_sigma : m per weighted unit; below it the damping of that singular direction
     grows to ``singular_damping`` (m) so motion along it slows and stops (0 off);
-    slow_clearance, stop_clearance : m of margin slack where motion slows / stops.
+    slow_clearance, stop_clearance : m of margin slack where motion slows / stops;
+    clearance_every : ticks between clearance evaluations while the slack exceeds
+    ``slow_clearance + clearance_skip`` (m); every tick closer than that.
     """
 
     gain: float = 0.25
@@ -57,6 +59,8 @@ class ControllerOptions:
     singular_damping: float = 2e-3
     slow_clearance: float = 2e-3
     stop_clearance: float = 0.0
+    clearance_every: int = 10
+    clearance_skip: float = 1.5e-3
 
 
 @dataclass(frozen=True)
@@ -103,6 +107,8 @@ class TipController:
                 self.ceiling[names.index(a.target)] = cfg.tension_ceiling(a.name)
         self.delta = np.zeros(len(kinds))
         self.last: ControlStep | None = None
+        self._c_last = -math.inf
+        self._c_skip = 0
 
     def reset(self) -> None:
         """Forget the accumulated correction."""
@@ -155,15 +161,28 @@ class TipController:
             return a_old, 0.0, "tension"
         return a_new, s, "speed" if s < 1.0 else "ok"
 
-    def _fixture(self, a_old, a_new):
-        """Scale a step by the anatomy clearance (virtual fixture)."""
+    def _clear(self, a, bias):
+        if bias is not None and getattr(self.clearance, "accepts_bias", False):
+            return float(self.clearance(a, bias))
+        return float(self.clearance(a))
+
+    def _fixture(self, a_old, a_new, bias=None):
+        """Scale a step by the anatomy clearance (virtual fixture) of the estimated true body
+        (model plus ``bias`` when the clearance function takes it)."""
         if self.clearance is None:
             return a_new, 1.0, math.inf
         o = self.o
-        c_new = float(self.clearance(a_new))
+        # far from every margin the clearance is re-evaluated every ``clearance_every`` ticks
+        # only (the body moves < 0.1 mm per tick; ``clearance_skip`` m of slack to spare)
+        if self._c_skip > 0 and self._c_last >= o.slow_clearance + o.clearance_skip:
+            self._c_skip -= 1
+            return a_new, 1.0, self._c_last
+        c_new = self._clear(a_new, bias)
+        self._c_last = c_new
+        self._c_skip = o.clearance_every - 1
         if c_new >= o.slow_clearance:
             return a_new, 1.0, c_new
-        c_old = float(self.clearance(a_old))
+        c_old = self._clear(a_old, bias)
         if c_new >= c_old:                    # moving away from the structure: allowed
             return a_new, 1.0, c_new
         s = max(0.0, min(1.0, (c_new - o.stop_clearance) /
@@ -183,22 +202,23 @@ class TipController:
         delta = np.clip(delta, -self.max_delta, self.max_delta)
         a_new = np.clip(a_ff + delta, self.lo, self.hi)
         a_lim, s1, why = self._limits(a_old, a_new, dt)
-        a_fix, s2, c = self._fixture(a_old, a_lim)
+        a_fix, s2, c = self._fixture(a_old, a_lim, bias)
         self.delta = a_fix - a_ff
         scale = sing * s1 * s2
         reason = "clearance" if s2 < 1.0 else ("singular" if sing < 1.0 else why)
         self.last = ControlStep(a_fix, scale, reason, sig, c, float(np.linalg.norm(e)))
         return self.last
 
-    def velocity(self, a_now, v_tip, dt: float) -> ControlStep:
-        """One teleop step: command for a tip velocity ``v_tip`` (3,) m/s, base frame."""
+    def velocity(self, a_now, v_tip, dt: float, bias=None) -> ControlStep:
+        """One teleop step: command for a tip velocity ``v_tip`` (3,) m/s, base frame;
+        ``bias`` (3,) m, the estimator's, for the clearance of the estimated true body."""
         a_now = np.asarray(a_now, dtype=float)
         ev = self.kin.evaluate(a_now)
         step, sig = self._dls(ev.J, np.asarray(v_tip, dtype=float) * dt)
         sing = self._singular_scale(sig)
         a_new = a_now + step
         a_lim, s1, why = self._limits(a_now, a_new, dt)
-        a_fix, s2, c = self._fixture(a_now, a_lim)
+        a_fix, s2, c = self._fixture(a_now, a_lim, bias)
         scale = sing * s1 * s2
         reason = "clearance" if s2 < 1.0 else ("singular" if sing < 1.0 else why)
         self.last = ControlStep(a_fix, scale, reason, sig, c, 0.0)

@@ -291,23 +291,28 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
             ir = loop.kin.base_axes.get("base_roll")
             roll_since = None
             err = float("nan")
+            b_f = None
             while True:
                 th = rig.now() - t_acq
                 ff0 = targets[0].copy()
                 if sched is not None and th >= opts.acquire_time:
                     if sched.due(th):
-                        sched.plan(th, loop.estimator.bias, None)
+                        b_f = _smooth_bias(b_f, loop.estimator.bias, sched)
+                        # first plan: free start roll; then from the roll commanded now
+                        sched.plan(-dtc, b_f, None if sched.replans == 0 else
+                                   float(loop.command[ir]), stamp=th,
+                                   z_now=float(loop.kin.tip(loop.command)[2]))
                     ff0[ir] = sched.roll[0]
                 send(loop.step(ff0, tip_ref[0]))
                 rig.wait(dtc)
                 if th >= opts.acquire_time:
                     err = np.linalg.norm(loop.estimated_tip() - tip_ref[0])
-                    if roll_since is None:
-                        # the roll travel to the start roll, then hold_settle to settle
-                        travel = 0.0 if sched is None else abs(ff0[ir] - targets[0][ir])
-                        roll_since = th + (0.0 if sched is None else travel / sched.omega)
-                    if th >= roll_since + opts.hold_settle or (
-                            err <= opts.hold_tolerance and th >= roll_since):
+                    # the roll stage at the outer loop's start roll, then hold_settle more
+                    at_roll = sched is None or abs(
+                        rig.read().positions[ir] - loop.command[ir]) < 0.025
+                    roll_since = (th if roll_since is None else roll_since) if at_roll else None
+                    if roll_since is not None and (th >= roll_since + opts.hold_settle or (
+                            err <= opts.hold_tolerance and th >= roll_since + 0.2)):
                         break
                 if th >= opts.max_hold:
                     notes.append(f"start hold ended at its {opts.max_hold:.1f} s limit with "
@@ -337,7 +342,9 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
             if loop is not None:
                 if sched is not None:
                     if sched.due(t):
-                        sched.plan(t, loop.estimator.bias, float(loop.command[ir]))
+                        b_f = _smooth_bias(b_f, loop.estimator.bias, sched)
+                        sched.plan(t, b_f, float(loop.command[ir]),
+                                   z_now=float(loop.kin.tip(loop.command)[2]))
                     ff[ir] = sched.roll_at(t + lead)
                 cmd = loop.step(ff, _interp_rows(t_plan, tip_ref, t + lead))
             else:
@@ -364,7 +371,8 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                 notes.append(f"roll re-planned {sched.replans} times (outer loop "
                              f"{1.0 / sched.o.replan_period:.0f} Hz); roll "
                              f"{np.degrees(sched.roll.min()):.1f}..."
-                             f"{np.degrees(sched.roll.max()):.1f} deg")
+                             f"{np.degrees(sched.roll.max()):.1f} deg; registered bias "
+                             f"gradient {np.round(sched.gradient * 1e3, 1).tolist()} um/mm")
     except (RigFault, SafetyViolation) as exc:
         completed = False
         notes.append(f"stopped: {exc}")
@@ -398,6 +406,15 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
         closed_loop=bool(closed_loop), completed=completed, faults=faults,
         telemetry_path=None if path is None else str(path), notes=notes,
         rate=ticks / wall if wall > 0 else math.nan, ticks=ticks, truth=truth)
+
+
+def _smooth_bias(b_f, b, sched, tau: float = 0.5):
+    """First-order low-pass (``tau`` s) of the estimator's bias for the outer loop: the roll
+    plan follows the model error, not the EM noise in it."""
+    b = np.asarray(b, dtype=float)
+    if b_f is None:
+        return b.copy()
+    return b_f + min(1.0, sched.o.replan_period / tau) * (b - b_f)
 
 
 def _tip_now(rig, tracker, last_em) -> np.ndarray:

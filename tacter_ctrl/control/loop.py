@@ -22,7 +22,9 @@ __all__ = ["ClosedLoop", "clearance_function"]
 
 
 def clearance_function(kin, scenario, field=None, every: int = 1):
-    """callable(a) -> smallest margin slack (m) of the robot body over the constraint roles.
+    """callable(a, bias=None) -> smallest margin slack (m) of the robot body over the
+    constraint roles; with ``bias`` (3,) m the body is the estimated true one (the model's
+    shifted by the tip bias times the fraction of arc length).
 
     Backbone nodes from the closed form, mapped to the anatomy frame by the scenario's entry;
     node radii: the outer tube's over the outer robot's length, the inner tube's beyond.
@@ -37,13 +39,17 @@ def clearance_function(kin, scenario, field=None, every: int = 1):
     r_in = float(getattr(tubes[-1].section, "outer_radius", r_out))
     l_out = float(tubes[0].length)
 
-    def clearance(a):
+    def clearance(a, bias=None):
         P = kin.backbone(np.asarray(a, dtype=float))
         s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
+        if bias is not None:
+            # the estimated true body: the model-error tip offset, growing along the body
+            P = P + np.outer(s / max(s[-1], 1e-9), np.asarray(bias, dtype=float))
         radii = np.where(s <= l_out + 1e-9, r_out, r_in)
         body = fld.body_clearance(P @ R.T + p0, radii)
         return float(body.binding.slack)
 
+    clearance.accepts_bias = True
     return clearance
 
 
@@ -116,7 +122,7 @@ class ClosedLoop:
         """Teleop tick: sense, then the command for a tip velocity (3,) m/s (base frame)."""
         self.sense()
         a = self._cmd if self._cmd is not None else self.estimator.x[self.estimator.ia]
-        st = self.controller.velocity(a, v_tip, self.dt)
+        st = self.controller.velocity(a, v_tip, self.dt, bias=self.estimator.bias)
         self._cmd = st.command
         self.estimator.set_command(self._cmd)
         return st.command

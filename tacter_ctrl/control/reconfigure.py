@@ -49,9 +49,9 @@ class RollSchedulerOptions:
     """
 
     grid_step: float = math.radians(1.0)
-    speed_fraction: float = 0.9
+    speed_fraction: float = 1.0
     replan_period: float = 0.2
-    rate_weight: float = 1e-8
+    rate_weight: float = 1e-6
     plan_weight: float = 1e-9
     tension_fraction: float = 0.75
     margin: float = math.radians(2.0)
@@ -90,6 +90,8 @@ class RollScheduler:
         self.roll = self.targets[:, self.i_roll].copy()
         self.replans = 0
         self._last = -math.inf
+        self._hist: list = []
+        self.gradient = np.zeros(3)
 
     # -- reach -------------------------------------------------------------------------------
     def _reach(self, cfg) -> np.ndarray:
@@ -150,20 +152,45 @@ class RollScheduler:
         """True when a re-plan is due at plan time ``t``."""
         return t - self._last >= self.o.replan_period - 1e-9
 
-    def plan(self, t_now: float, bias, roll_now: float | None = None) -> np.ndarray:
+    def bias_gradient(self) -> np.ndarray:
+        """(3,) bias change per m of tip height z (base frame), ridge fit over the history.
+
+        Registration of a base misalignment: a tilted true base or insertion axis makes the
+        model error grow along z (e.g. 1 deg -> 17 um per mm). Shrunk toward 0 until the
+        history spans more than ``~3 mm`` of z; capped at tan(3 deg)."""
+        if len(self._hist) < 3:
+            return np.zeros(3)
+        H = np.array(self._hist)
+        z, B = H[:, 0], H[:, 1:]
+        dz = z - z.mean()
+        G = (dz @ (B - B.mean(axis=0))) / (dz @ dz + len(z) * (3e-3) ** 2)
+        return np.clip(G, -0.0524, 0.0524)
+
+    def plan(self, t_now: float, bias, roll_now: float | None = None,
+             stamp: float | None = None, z_now: float | None = None) -> np.ndarray:
         """Re-plan the roll of every sample after ``t_now`` (plan time, s).
 
         bias : (3,) m, the estimator's model-error tip offset (base frame);
         roll_now : rad, the roll commanded now (None: the start is free -- the start hold
-        will reach it). Returns the schedule (n,) rad (also kept in :attr:`roll`).
+        will reach it); stamp : s, the time :meth:`due` counts from (default ``t_now``);
+        z_now : m, the model tip's z now: recorded with the bias for :meth:`bias_gradient`,
+        and the bias of sample k is predicted as ``bias + G (z_ref_k - z_now)``.
+        Returns the schedule (n,) rad (also kept in :attr:`roll`).
         """
         o = self.o
-        self._last = t_now
+        self._last = t_now if stamp is None else stamp
         self.replans += 1
         k0 = int(np.searchsorted(self.t, t_now, side="right")) if roll_now is not None else 0
         if k0 >= len(self.t):
             return self.roll
-        p = self.tip_ref[k0:] - np.asarray(bias, dtype=float)
+        bias = np.asarray(bias, dtype=float)
+        if z_now is not None:
+            self._hist.append((float(z_now), *bias))
+            G = self.bias_gradient()
+            self.gradient = G
+            p = self.tip_ref[k0:] - bias - np.outer(self.tip_ref[k0:, 2] - z_now, G)
+        else:
+            p = self.tip_ref[k0:] - bias
         g = self.grid
         cost = self._cost(p[:, 0:1], p[:, 1:2], self.reach[k0:], g[None, :])
         over = np.maximum(np.sqrt(cost) - o.error_cap, 0.0)
