@@ -3,7 +3,11 @@
 Run: ``TACTER_CODEGEN=0 python benchmarks/bench_control.py``. The closed loop uses the
 closed-form Cosserat model (CasADi, exact without load) in the estimator and the controller;
 the rate is control ticks per wall second with the simulated rig stepped in between (the rig's
-own cost is included, so the controller-only rate is higher).
+own cost is included, so the controller-only rate is higher). The outer loop (roll re-plan,
+:class:`~tacter_ctrl.control.reconfigure.RollScheduler`, 5 Hz) is timed on a 30-sample paper
+configuration and a 400-sample phantom-sized trajectory; its cost per control tick is the
+re-plan time / 40 (one re-plan every 40 ticks at 200 Hz). Baseline in the same run: the
+colleague's first loop (fast DLS only, no outer loop) -> ratio.
 """
 
 from __future__ import annotations
@@ -74,6 +78,29 @@ def main() -> None:
         wall = time.perf_counter() - t0
     print(f"closed loop, estimator + controller only: {n / t_loop:.0f} Hz "
           f"(target >= 200 Hz)")
+    from tacter_ctrl.control.executor import plan_axis_targets
+    from tacter_ctrl.control.reconfigure import RollScheduler
+    from tacter_ctrl.control.trajectories import paper_configurations
+
+    plan = paper_configurations(model, n_poses=30)["OB-IF-R"].trajectory
+    tg, _ = plan_axis_targets(plan, cfg)
+    bias = np.array([-0.85e-3, -1.34e-3, 0.47e-3])
+    for n_s in (30, 400):
+        idx = np.linspace(0, len(plan.t) - 1, n_s)
+        t_s = np.linspace(0.0, plan.t[-1], n_s)
+        rows = np.array([np.interp(idx, np.arange(len(plan.t)), tg[:, c])
+                         for c in range(tg.shape[1])]).T
+        tips = np.array([np.interp(idx, np.arange(len(plan.t)), plan.tip_base[:, c])
+                         for c in range(3)]).T
+        sch = RollScheduler(loop.kin, cfg, t_s, rows, tips)
+        t_plan = _time(lambda sch=sch: sch.plan(0.5, bias, 0.0, z_now=0.06), 10)
+        print(f"outer loop roll re-plan, {n_s} samples: {t_plan * 1e3:.2f} ms "
+              f"({t_plan / 40 * 1e3:.3f} ms per 200 Hz tick at 5 Hz)")
+        if n_s == 400:
+            per_tick = t_loop / n + t_plan / 40
+            print(f"closed loop with the outer loop (400-sample plan): {1 / per_tick:.0f} Hz; "
+                  f"baseline (inner loop only) {n / t_loop:.0f} Hz; ratio "
+                  f"{(1 / per_tick) / (n / t_loop):.2f}")
     print(f"closed loop including the simulated rig (5 x 1 ms steps per tick): "
           f"{n / wall:.0f} ticks/s")
 
