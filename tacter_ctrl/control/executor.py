@@ -52,7 +52,11 @@ class ExecutionOptions:
     :class:`~tacter_ctrl.control.reconfigure.RollScheduler`) when the rig has a roll axis;
     hold_tolerance, hold_settle : after ``acquire_time`` and the time the roll stage needs to
     reach the outer loop's start roll, the start hold ends once the estimated tip is within
-    ``hold_tolerance`` m of the first sample, or ``hold_settle`` s later, or at ``max_hold`` s.
+    ``hold_tolerance`` m of the first sample, or ``hold_settle`` s later, or at ``max_hold`` s;
+    roll_lead : s the scheduled roll is commanded ahead (the roll stage's ramp and lag);
+    replan_running : re-plan the roll during the run as well (off: the schedule planned
+    during the start hold from the converged bias is followed; re-planning on the bias of a
+    fast-bending robot, which changes with the configuration, did worse at IF).
     """
 
     control_rate: float = 200.0
@@ -66,6 +70,8 @@ class ExecutionOptions:
     hold_tolerance: float = 0.15e-3
     hold_settle: float = 1.0
     max_hold: float = 10.0
+    roll_lead: float = 0.0
+    replan_running: bool = False
 
 
 @dataclass(frozen=True)
@@ -298,10 +304,9 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                 if sched is not None and th >= opts.acquire_time:
                     if sched.due(th):
                         b_f = _smooth_bias(b_f, loop.estimator.bias, sched)
-                        # first plan: free start roll; then from the roll commanded now
-                        sched.plan(-dtc, b_f, None if sched.replans == 0 else
-                                   float(loop.command[ir]), stamp=th,
-                                   z_now=float(loop.kin.tip(loop.command)[2]))
+                        # free start roll (the bias is low-passed so it does not jitter)
+                        sched.plan(-dtc, b_f, None, stamp=th,
+                                   z_now=sched.axial_of(targets[0]))
                     ff0[ir] = sched.roll[0]
                 send(loop.step(ff0, tip_ref[0]))
                 rig.wait(dtc)
@@ -319,6 +324,8 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                                  f"the estimated tip {err * 1e3:.2f} mm from the first sample")
                     break
             hold = rig.now() - t_acq
+            if sched is not None:
+                sched.reset_clock()        # re-plans count from the run's plan time now
             notes.append(f"start hold (closed loop at the first sample, not scored): "
                          f"{hold:.2f} s")
         if tracker is not None and loop is None:
@@ -341,11 +348,12 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
             ff = _interp_rows(t_plan, targets, t + lead)
             if loop is not None:
                 if sched is not None:
-                    if sched.due(t):
-                        b_f = _smooth_bias(b_f, loop.estimator.bias, sched)
+                    if opts.replan_running and sched.due(t):
+                        # running: the bias follows the configuration; no smoothing
+                        b_f = _smooth_bias(b_f, loop.estimator.bias, sched, tau=0.0)
                         sched.plan(t, b_f, float(loop.command[ir]),
-                                   z_now=float(loop.kin.tip(loop.command)[2]))
-                    ff[ir] = sched.roll_at(t + lead)
+                                   z_now=sched.axial_of(_interp_rows(t_plan, targets, t)))
+                    ff[ir] = sched.roll_at(t + max(lead, opts.roll_lead))
                 cmd = loop.step(ff, _interp_rows(t_plan, tip_ref, t + lead))
             else:
                 cmd = ff
@@ -412,7 +420,7 @@ def _smooth_bias(b_f, b, sched, tau: float = 0.5):
     """First-order low-pass (``tau`` s) of the estimator's bias for the outer loop: the roll
     plan follows the model error, not the EM noise in it."""
     b = np.asarray(b, dtype=float)
-    if b_f is None:
+    if b_f is None or tau <= 0:
         return b.copy()
     return b_f + min(1.0, sched.o.replan_period / tau) * (b - b_f)
 

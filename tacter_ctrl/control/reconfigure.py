@@ -49,14 +49,14 @@ class RollSchedulerOptions:
     """
 
     grid_step: float = math.radians(1.0)
-    speed_fraction: float = 1.0
+    speed_fraction: float = 0.7
     replan_period: float = 0.2
     rate_weight: float = 1e-6
     plan_weight: float = 1e-9
     tension_fraction: float = 0.75
     margin: float = math.radians(2.0)
-    error_cap: float = 0.3e-3
-    over_weight: float = 2000.0
+    error_cap: float = 0.5e-3
+    over_weight: float = 0.0
 
 
 class RollScheduler:
@@ -92,6 +92,10 @@ class RollScheduler:
         self._last = -math.inf
         self._hist: list = []
         self.gradient = np.zeros(3)
+        ax = [i for i, _ in kin.trans_axes] + [kin.base_axes[k] for k in ("base_insertion",)
+                                                if k in kin.base_axes]
+        self.axial_axes = ax
+        self.axial = self.targets[:, ax].sum(axis=1) if ax else np.zeros(len(self.t))
 
     # -- reach -------------------------------------------------------------------------------
     def _reach(self, cfg) -> np.ndarray:
@@ -148,16 +152,21 @@ class RollScheduler:
         out = along - np.clip(along, reach[:, 0:1], reach[:, 1:2])
         return perp ** 2 + out ** 2
 
+    def reset_clock(self) -> None:
+        """Make the next :meth:`due` true (a new time base, e.g. the run after the hold)."""
+        self._last = -math.inf
+
     def due(self, t: float) -> bool:
         """True when a re-plan is due at plan time ``t``."""
         return t - self._last >= self.o.replan_period - 1e-9
 
     def bias_gradient(self) -> np.ndarray:
-        """(3,) bias change per m of tip height z (base frame), ridge fit over the history.
+        """(3,) bias change per m of axial advance (base insertion + tube translations),
+        ridge fit over the history.
 
         Registration of a base misalignment: a tilted true base or insertion axis makes the
-        model error grow along z (e.g. 1 deg -> 17 um per mm). Shrunk toward 0 until the
-        history spans more than ``~3 mm`` of z; capped at tan(3 deg)."""
+        model error grow with the advance (e.g. 1 deg -> 17 um per mm). Shrunk toward 0 until
+        the history spans more than ``~3 mm``; capped at tan(3 deg)."""
         if len(self._hist) < 3:
             return np.zeros(3)
         H = np.array(self._hist)
@@ -173,8 +182,9 @@ class RollScheduler:
         bias : (3,) m, the estimator's model-error tip offset (base frame);
         roll_now : rad, the roll commanded now (None: the start is free -- the start hold
         will reach it); stamp : s, the time :meth:`due` counts from (default ``t_now``);
-        z_now : m, the model tip's z now: recorded with the bias for :meth:`bias_gradient`,
-        and the bias of sample k is predicted as ``bias + G (z_ref_k - z_now)``.
+        z_now : m, the axial advance commanded now (:meth:`axial_of`): recorded with the
+        bias for :meth:`bias_gradient`; the bias of sample k is predicted as
+        ``bias + G (axial_k - z_now)``.
         Returns the schedule (n,) rad (also kept in :attr:`roll`).
         """
         o = self.o
@@ -188,7 +198,7 @@ class RollScheduler:
             self._hist.append((float(z_now), *bias))
             G = self.bias_gradient()
             self.gradient = G
-            p = self.tip_ref[k0:] - bias - np.outer(self.tip_ref[k0:, 2] - z_now, G)
+            p = self.tip_ref[k0:] - bias - np.outer(self.axial[k0:] - z_now, G)
         else:
             p = self.tip_ref[k0:] - bias
         g = self.grid
@@ -228,6 +238,10 @@ class RollScheduler:
             j = back[k, j]
         self.roll[k0:] = g[path]
         return self.roll
+
+    def axial_of(self, a) -> float:
+        """m: axial advance (base insertion + tube translations) of axis positions ``a``."""
+        return float(np.sum(np.asarray(a, dtype=float)[self.axial_axes]))
 
     def roll_at(self, t: float) -> float:
         """Scheduled roll (rad) at plan time ``t`` (linear between samples)."""
