@@ -109,6 +109,8 @@ class TipController:
         self.last: ControlStep | None = None
         self._c_last = -math.inf
         self._c_skip = 0
+        #: (n_t,) N measured tensions (set by the closed loop each tick), or None
+        self.measured: np.ndarray | None = None
 
     def reset(self) -> None:
         """Forget the accumulated correction."""
@@ -143,6 +145,13 @@ class TipController:
         s = 1.0 if over <= 1.0 else 1.0 / over
         a_new = a_old + s * d
         lim = self.o.tension_fraction * self.ceiling
+        if self.measured is not None:
+            # the tension sensors: a tendon measured above the limit may only be released
+            # (the true robot is not the model: its tension can exceed the model's)
+            a_prev = self.last.command if self.last is not None else a_old
+            for i, k in self.kin.tendon_axes:
+                if self.measured[k] > lim[k] and a_new[i] > a_prev[i]:
+                    a_new[i] = a_prev[i]       # the feed-forward may not pull it either
         T = self.kin.tensions(a_new)[0]
         if np.any(T > lim):
             # freeze the tendon axes that would pull an over-limit tendon further, keep the

@@ -13,10 +13,15 @@ translation, the base stage), the lead making up for the rig's position-loop lag
 loop: :class:`~tacter_ctrl.control.controller.TipController` corrects those positions from the
 estimator's tip (EKF on encoders, tension sensors and the EM tracker).
 
-The rig first moves to the plan's first sample and waits until it settles (not scored); the
-trajectory is then run and the tip error is taken at every plan sample, against the true tip
-when the rig can tell it (simulated rig), else against the tracker. A fault on the rig stops
-the run (the rig holds) and is reported.
+The rig first moves to the plan's first sample and waits until it settles (not scored).
+Closed loop, a *start hold* follows (not scored, its length is in the notes): the loop holds
+the first sample for ``acquire_time`` while the estimator converges, the outer loop
+(:class:`~tacter_ctrl.control.reconfigure.RollScheduler`) plans the base roll for the whole
+trajectory from the bias, the roll stage turns to the start roll and the tip settles
+(``hold_settle``, at most ``max_hold``). The trajectory is then run and the tip error is
+taken at every plan sample time (time-aligned: planned tip at t vs the tip at t), against
+the true tip when the rig can tell it (simulated rig), else against the tracker. A fault
+on the rig stops the run (the rig holds) and is reported.
 """
 
 from __future__ import annotations

@@ -82,6 +82,14 @@ class ClosedLoop:
         self.max_em_age = 0.0
         self._cmd = None
 
+    def _measured(self, tensions) -> np.ndarray:
+        """(n_t,) N measured tension per model tendon (NaN without a sensor)."""
+        out = np.full(self.kin.n_t, np.nan)
+        names = list(self.kin.robot.tendon_names)
+        for j, i in enumerate(self.cfg.sensor_axes):
+            out[names.index(self.cfg.axes[i].target)] = float(tensions[j])
+        return out
+
     def start(self, a0) -> None:
         """Reset the estimator at the rig's present state and drop stale tracker samples."""
         f = self.rig.read()
@@ -107,6 +115,7 @@ class ClosedLoop:
                     est.mark_tip_missing(max(est.t, fr.t))
         est.update_encoders(f.t, f.positions)
         est.update_tensions(f.t, f.tensions)
+        self.controller.measured = self._measured(f.tensions)
         s = est.t - est._last_em
         self.max_em_age = max(self.max_em_age, s)
 

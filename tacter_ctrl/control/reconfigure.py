@@ -8,9 +8,11 @@ cannot be removed by a small actuator motion when the robot is straight (the rol
 arm) -- the local DLS Jacobian is rank-deficient there. Only a roll + bend reconfiguration
 reaches it, and the roll is slow (20 deg/s stage), so it must be planned ahead.
 
-:class:`RollScheduler` re-plans, at a low rate (``replan_period``, default 0.2 s = 5 Hz), the
+:class:`RollScheduler` plans, at a low rate (``replan_period``, default 0.2 s = 5 Hz), the
 roll over the rest of the trajectory for the bias-corrected targets ``p*_k = p_ref_k - b``
-(``b`` the estimator's model-error bias) by dynamic programming on a roll grid::
+(``b`` the estimator's model-error bias, predicted along the trajectory with the registered
+gradient :meth:`RollScheduler.bias_gradient` of a base misalignment)
+by dynamic programming on a roll grid::
 
     minimise  sum_k  e_k^2 + w_over max(0, e_k - e_cap)^2
                      + w_rate (phi_k - phi_{k-1})^2 + w_plan (phi_k - phi_plan_k)^2
@@ -19,8 +21,9 @@ roll over the rest of the trajectory for the bias-corrected targets ``p*_k = p_r
     perp  = -sin(phi) x*_k + cos(phi) y*_k ,  along = cos(phi) x*_k + sin(phi) y*_k
 
 with ``[m_min_k, m_max_k]`` the in-plane deflection the tendons can reach at sample k's
-translation (nominal model at ``tension_fraction`` of each tendon's ceiling). The first re-plan
-(at the start hold) may choose any start roll; later ones start from the roll commanded now.
+translation (nominal model at ``tension_fraction`` of each tendon's ceiling). Plans during the
+start hold choose any start roll; plans while running start from the roll commanded now
+(the executor plans during the hold only by default: ``ExecutionOptions.replan_running``).
 The fast DLS loop (:class:`~tacter_ctrl.control.controller.TipController`) then corrects the
 in-plane deflection and the residual roll locally, where its Jacobian is well conditioned.
 """
