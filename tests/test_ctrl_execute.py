@@ -12,6 +12,7 @@ from tests.tolerances_ctrl import (
     BASE_FOLLOW_M,
     CLOSED_LOOP_MAX_M,
     CLOSED_LOOP_MEAN_M,
+    DROPOUT_DEVIATION_M,
     OPEN_LOOP_MEAN_RANGE_M,
 )
 
