@@ -244,8 +244,10 @@ def compute_goals(env, point: np.ndarray, tol: float) -> GoalSet:
             errs.append(r.tip_error)
     if not cands:
         best = min(reasons, key=len) if reasons else "no IK solution"
+        if not best.startswith("unreachable"):
+            best = f"unreachable: {best}"
         return GoalSet(np.zeros((0, 5)), np.zeros(0), np.zeros(0), time.perf_counter() - t0, 0,
-                       f"unreachable: {best}")
+                       best)
     Q = np.array(cands)
     slack, tip, _, _ = checker.evaluate(Q)
     err = np.linalg.norm(tip - point, axis=1)
