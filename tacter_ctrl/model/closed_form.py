@@ -15,21 +15,10 @@ from __future__ import annotations
 import numpy as np
 
 from tacter_ctrl.model.layout import Topology
-from tacter_ctrl.model.lie import rot_z, se3_exp, se3_exp_one
-from tacter_ctrl.model.stack import RegionValues, StackConstants, region_values
+from tacter_ctrl.model.lie import rot_z, se3_exp_one
+from tacter_ctrl.model.stack import StackConstants, region_values
 
 E3 = np.array([0.0, 0.0, 1.0])
-
-
-def region_strains(rv: RegionValues, tensions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Constant strains per region. Returns v, u : (n_r, 3)."""
-    lam = rv.mask * tensions  # (n_r, n_t)
-    r = rv.tendon_r
-    moment = lam @ np.stack([-r[:, 1], r[:, 0], np.zeros(len(r))], -1)  # sum l (e3 x r)
-    u = np.linalg.solve(rv.kbt, moment[..., None])[..., 0]
-    v = np.zeros_like(u)
-    v[:, 2] = 1.0 - lam.sum(1) / rv.kse[:, 2, 2]
-    return v, u
 
 
 def node_fractions(topo: Topology) -> list[np.ndarray]:
@@ -38,51 +27,6 @@ def node_fractions(topo: Topology) -> list[np.ndarray]:
     for i, reg in enumerate(topo.regions):
         k = np.arange(0 if i == 0 else 1, reg.steps + 1)
         out.append(k / reg.steps)
-    return out
-
-
-def solve_closed_form(c: StackConstants, topo: Topology, tensions: np.ndarray,
-                      translations: np.ndarray, rotations: np.ndarray, nodes: bool = True):
-    """Shape in the model frame (before base insertion and roll).
-
-    Returns a dict with ``R_tip (3,3)``, ``p_tip (3,)``, ``lengths (n_t,)`` and, when ``nodes``,
-    ``P (n,3)``, ``R (n,3,3)``, ``s (n,)``, ``n_body (n,3)`` / ``m_body (n,3)`` (body frame),
-    ``region (n,)`` region index of each node, and ``ends (n_r,)``.
-    """
-    rv = region_values(c, topo, translations, rotations)
-    v, u = region_strains(rv, tensions)
-    length = np.maximum(rv.end - rv.start, 0.0)
-    rot = np.eye(3)
-    pos = np.zeros(3)
-    r = rv.tendon_r
-    # Tendon path length rate |u x r + v| = v3 + (u x r)_z, exact since u3 = 0 here.
-    rate = v[:, 2:3] + u[:, 0:1] * r[None, :, 1] - u[:, 1:2] * r[None, :, 0]
-    lengths = (rv.mask * rate * length[:, None]).sum(0)
-    out = {"ends": rv.end, "lengths": lengths, "v": v, "u": u}
-    if nodes:
-        fr = node_fractions(topo)
-        P, Rs, S, idx = [], [], [], []
-    for i in range(len(topo.regions)):
-        if nodes:
-            f = fr[i]
-            rr, pp = se3_exp(np.outer(f * length[i], v[i]), np.outer(f * length[i], u[i]))
-            Rs.append(rot @ rr)
-            P.append(pos + pp @ rot.T)
-            S.append(rv.start[i] + f * length[i])
-            idx.append(np.full(len(f), i))
-        rr, pp = se3_exp(length[i] * v[i], length[i] * u[i])
-        pos = pos + rot @ pp
-        rot = rot @ rr
-    out["R_tip"], out["p_tip"] = rot, pos
-    if nodes:
-        region = np.concatenate(idx)
-        lam = rv.mask * tensions
-        out.update(P=np.concatenate(P), R=np.concatenate(Rs), s=np.concatenate(S),
-                   region=region)
-        n_body = np.zeros((len(region), 3))
-        n_body[:, 2] = -lam.sum(1)[region]
-        out["n_body"] = n_body
-        out["m_body"] = np.einsum("nij,nj->ni", rv.kbt[region], u[region])
     return out
 
 
@@ -148,7 +92,12 @@ class ClosedFormPlan:
         self.n_regions = len(topo.regions)
 
     def solve(self, tensions: np.ndarray, translations: np.ndarray, nodes: bool):
-        """Same outputs as :func:`solve_closed_form`."""
+        """Shape in the model frame (before base insertion and roll).
+
+        Returns a dict with ``R_tip (3,3)``, ``p_tip (3,)``, ``lengths (n_t,)``, ``ends (n_r,)``,
+        ``v, u (n_r, 3)`` and, when ``nodes``, ``P (n,3)``, ``R (n,3,3)``, ``s (n,)``,
+        ``region (n,)`` and the body-frame internal wrench ``n_body``, ``m_body (n,3)``.
+        """
         ends = self.end_offset + self.end_coeffs @ translations
         starts = np.concatenate(([0.0], ends[:-1]))
         length = np.maximum(ends - starts, 0.0)

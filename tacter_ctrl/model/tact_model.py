@@ -19,7 +19,6 @@ from tacter_ctrl.model.closed_form import (
     ClosedFormPlan,
     base_transform,
     node_fractions,
-    solve_closed_form,
 )
 from tacter_ctrl.model.layout import Topology, stack_events, topology_for
 from tacter_ctrl.model.result import FKResult, TipJacobian
@@ -272,8 +271,7 @@ class TactModel:
 
     def _initial_guess(self, act: Actuation, topo: Topology) -> np.ndarray:
         """Base moment of the unloaded shape under the loads (model frame, scaled)."""
-        out = solve_closed_form(self.constants, topo, act.tensions, act.translations,
-                                act.rotations, nodes=True)
+        out = self._plan(topo, act.rotations).solve(act.tensions, act.translations, True)
         rb, _ = base_transform(act.base_insertion, act.base_roll)
         force = rb.T @ act.tip_force
         moment = rb.T @ act.tip_moment + np.cross(out["p_tip"], force)
