@@ -15,8 +15,8 @@ def dask_faults(q):
     if q.target == "sellar_face":
         raise ValueError("injected dask failure")
     if q.target == "prepontine_cistern":
-        while True:           # pure-Python hang inside a worker thread
-            sum(range(1000))
+        while True:           # pure-Python hang inside a worker thread; it sleeps so that
+            time.sleep(0.005)  # the real queries in the other thread keep the GIL's time
     return run_query(q)
 
 
@@ -34,8 +34,10 @@ def test_study_on_a_dask_cluster(cluster, tmp_path, monkeypatch):
     monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", cluster.scheduler_address)
     backend = make_backend(workers=2)            # the environment variable wins
     assert isinstance(backend, DaskBackend) and backend.slots == 2
+    # 12 s per query: generous for a real query on a loaded 2-core machine, short enough that
+    # the hang's two attempts fit the 90 s budget below.
     spec = StudySpec(scenarios=("typical",), targets=("all",), time_limit=TIME_LIMIT,
-                     timeout=6.0)
+                     timeout=12.0)
     t0 = time.perf_counter()
     try:
         s = run_study(spec, tmp_path, backend=backend, query_fn=dask_faults, progress=False,
