@@ -335,6 +335,24 @@ class EKFTipEstimator(_Core):
         x = self.f.x
         self._update(z, self._H_tension(x), self._h_tension(x), self._R_tension(z))
 
+    def _gate(self, y: np.ndarray, S: np.ndarray) -> bool:
+        """Mahalanobis gate of an EM innovation y (3,) with covariance S (3, 3).
+
+        False rejects the sample; after ``reacquire_after`` rejections in a row the model
+        error has jumped, so the tip-bias covariance is reopened to take the next ones.
+        """
+        d2 = float(y @ np.linalg.solve(S, y))
+        self.last_mahalanobis2 = d2
+        if d2 > self.o.gate:
+            self.rejected += 1
+            self._reject_run += 1
+            if self._reject_run >= self.o.reacquire_after:
+                self.f.P[self.ib, self.ib] += np.eye(3) * (2e-3) ** 2
+                self._reject_run = 0
+            return False
+        self._reject_run = 0
+        return True
+
     def update_tip(self, t: float, position, quality: float | None = None) -> bool:
         """EM tip sample (3,) m measured at ``t`` (<= now). Returns False if gated out."""
         if self.t is None:
@@ -352,17 +370,8 @@ class EKFTipEstimator(_Core):
         R = self._R_em(quality)
         y = z - hx
         S = H @ f.P @ H.T + R
-        d2 = float(y @ np.linalg.solve(S, y))
-        self.last_mahalanobis2 = d2
-        if d2 > self.o.gate:
-            self.rejected += 1
-            self._reject_run += 1
-            if self._reject_run >= self.o.reacquire_after:
-                # many in a row: the model error jumped; reopen the bias and take it
-                f.P[self.ib, self.ib] += np.eye(3) * (2e-3) ** 2
-                self._reject_run = 0
+        if not self._gate(y, S):
             return False
-        self._reject_run = 0
         self._update(z, H, hx, R)
         self.accepted += 1
         self._last_em = max(self._last_em, float(t))
@@ -449,16 +458,8 @@ class UKFTipEstimator(EKFTipEstimator):
         dz = zs - zm
         S = dz.T @ np.diag(f.Wc) @ dz + R
         y = z - zm
-        d2 = float(y @ np.linalg.solve(S, y))
-        self.last_mahalanobis2 = d2
-        if d2 > self.o.gate:
-            self.rejected += 1
-            self._reject_run += 1
-            if self._reject_run >= self.o.reacquire_after:
-                f.P[self.ib, self.ib] += np.eye(3) * (2e-3) ** 2
-                self._reject_run = 0
+        if not self._gate(y, S):
             return False
-        self._reject_run = 0
         f.update(z, R=R, hx=hx)
         self._eval = None
         self.accepted += 1

@@ -21,13 +21,13 @@ load, so this is the model in the loop, not a surrogate.
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from tacter_ctrl.errors import InputError
+from tacter_ctrl.model.lcp import solve_tension_lcp
 
 __all__ = ["KinematicsEval", "TipKinematics"]
 
@@ -52,35 +52,6 @@ class KinematicsEval:
     J: np.ndarray
     JT: np.ndarray
     q: np.ndarray
-
-
-def _lcp(C: np.ndarray, s0: np.ndarray, cmd: np.ndarray) -> np.ndarray:
-    """T >= 0 with s0 + C T >= cmd, complementary per tendon (n_t <= 5: active sets).
-
-    All taut first (the usual case), then taut sets by decreasing size; all slack last.
-    """
-    n = len(cmd)
-    rhs = cmd - s0
-    try:
-        T = np.linalg.solve(C, rhs)
-        if np.all(T >= -1e-12):
-            return np.maximum(T, 0.0)
-    except np.linalg.LinAlgError:
-        pass
-    for size in range(n - 1, 0, -1):
-        for act in itertools.combinations(range(n), size):
-            idx = list(act)
-            try:
-                Ta = np.linalg.solve(C[np.ix_(idx, idx)], rhs[idx])
-            except np.linalg.LinAlgError:
-                continue
-            if np.any(Ta < -1e-12):
-                continue
-            T = np.zeros(n)
-            T[idx] = Ta
-            if np.all(s0 + C @ T >= cmd - 1e-12):
-                return np.maximum(T, 0.0)
-    return np.zeros(n)
 
 
 class TipKinematics:
@@ -181,7 +152,8 @@ class TipKinematics:
         s0 = np.asarray(s).ravel()
         cmd = np.zeros(self.n_t)
         cmd[self._ti] = a[self._ta]
-        return _lcp(C, s0, cmd), C, s0
+        T = solve_tension_lcp(C, s0 - cmd)
+        return (np.zeros(len(cmd)) if T is None else T), C, s0
 
     def evaluate(self, a) -> KinematicsEval:
         """Tip, tensions and Jacobians at axis positions ``a`` (n_axes,) m / rad."""

@@ -40,6 +40,19 @@ def _open_log(log):
     return log
 
 
+def _close_session(dev) -> None:
+    """Close a connected rig or tracker: its ``_close()``, then its log, whatever happens."""
+    if not dev._connected:
+        return
+    try:
+        dev._close()
+    finally:
+        dev._connected = False
+        if dev.recorder is not None:
+            dev.recorder.close()
+            dev.recorder = None
+
+
 class Rig(abc.ABC):
     """A tendon-drive rig: axes with encoders, tension sensors, a safety layer, a log.
 
@@ -124,15 +137,7 @@ class Rig(abc.ABC):
 
     def close(self) -> None:
         """Hold, release the device and finish the log. Idempotent."""
-        if not self._connected:
-            return
-        try:
-            self._close()
-        finally:
-            self._connected = False
-            if self.recorder is not None:
-                self.recorder.close()
-                self.recorder = None
+        _close_session(self)
 
     @property
     def connected(self) -> bool:
@@ -311,15 +316,7 @@ class Tracker(abc.ABC):
 
     def close(self) -> None:
         """Stop tracking and release the device. Idempotent."""
-        if not self._connected:
-            return
-        try:
-            self._close()
-        finally:
-            self._connected = False
-            if self.recorder is not None:
-                self.recorder.close()
-                self.recorder = None
+        _close_session(self)
 
     def __enter__(self) -> Tracker:
         return self.connect()

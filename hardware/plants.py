@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tacter_ctrl.model.lcp import solve_tension_lcp
+
 
 @dataclass(frozen=True)
 class TruthPerturbation:
@@ -101,32 +103,11 @@ class TruthPerturbation:
 def solve_affine_lcp(C: np.ndarray, s0: np.ndarray, cmd: np.ndarray) -> np.ndarray:
     """Tensions T >= 0 with s0 + C T >= cmd, complementary per tendon. (n,) N.
 
-    Tries the all-taut set first, then every active set by size; the first consistent one
-    wins (n <= 5 tendons: at most 32 small solves, usually one).
+    The model's :func:`~tacter_ctrl.model.lcp.solve_tension_lcp`; all slack when no active
+    set is consistent.
     """
-    n = len(cmd)
-    rhs = cmd - s0
-    try:
-        T = np.linalg.solve(C, rhs)
-        if np.all(T >= -1e-12):
-            return np.maximum(T, 0.0)
-    except np.linalg.LinAlgError:
-        pass
-    best = np.zeros(n)
-    for size in range(n - 1, 0, -1):
-        for act in itertools.combinations(range(n), size):
-            idx = list(act)
-            try:
-                Ta = np.linalg.solve(C[np.ix_(idx, idx)], rhs[idx])
-            except np.linalg.LinAlgError:
-                continue
-            if np.any(Ta < -1e-12):
-                continue
-            T = np.zeros(n)
-            T[idx] = Ta
-            if np.all(s0 + C @ T >= cmd - 1e-12):
-                return np.maximum(T, 0.0)
-    return best                                  # all slack
+    T = solve_tension_lcp(C, s0 - cmd)
+    return np.zeros(len(cmd)) if T is None else T
 
 
 class StiffnessPlant:

@@ -204,8 +204,20 @@ class SpineRods(Section):
         return self.outer_radius
 
 
+class _RoundSection(Section):
+    """Axisymmetric sections: isotropic bending, J = 2 I (circular section, no warping)."""
+
+    @property
+    def i_xx(self) -> float:
+        return self.i_yy
+
+    @property
+    def j(self) -> float:
+        return 2.0 * self.i_yy
+
+
 @dataclass(frozen=True)
-class TubeSection(Section):
+class TubeSection(_RoundSection):
     """Plain round tube."""
 
     outer_radius: float
@@ -220,20 +232,12 @@ class TubeSection(Section):
         return math.pi * (self.outer_radius**4 - self.inner_radius**4) / 4.0
 
     @property
-    def i_xx(self) -> float:
-        return self.i_yy
-
-    @property
-    def j(self) -> float:
-        return 2.0 * self.i_yy
-
-    @property
     def body_radius(self) -> float:
         return self.outer_radius
 
 
 @dataclass(frozen=True)
-class SolidRod(Section):
+class SolidRod(_RoundSection):
     """Solid round rod."""
 
     radius: float
@@ -245,14 +249,6 @@ class SolidRod(Section):
     @property
     def i_yy(self) -> float:
         return math.pi * self.radius**4 / 4.0
-
-    @property
-    def i_xx(self) -> float:
-        return self.i_yy
-
-    @property
-    def j(self) -> float:
-        return 2.0 * self.i_yy
 
     @property
     def body_radius(self) -> float:

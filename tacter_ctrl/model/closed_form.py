@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from tacter_ctrl.model.layout import Topology
-from tacter_ctrl.model.lie import rot_z, se3_exp_one
+from tacter_ctrl.model.lie import exp_coefficients, rot_z, se3_exp_one
 from tacter_ctrl.model.stack import StackConstants, region_values
 
 E3 = np.array([0.0, 0.0, 1.0])
@@ -48,14 +48,7 @@ def arc_nodes(v: np.ndarray, u: np.ndarray, sigma: np.ndarray):
     R = I + sigma a [u] + sigma^2 b [u]^2 and p = sigma v + sigma^2 b u x v
     + sigma^3 c u x (u x v), with a, b, c the exponential's coefficients at theta = sigma |u|.
     """
-    th2 = sigma * sigma * float(u @ u)
-    small = th2 < 1e-2
-    safe = np.where(small, 1.0, th2)
-    th = np.sqrt(safe)
-    a = np.where(small, 1 - th2 / 6 + th2**2 / 120 - th2**3 / 5040, np.sin(th) / th)
-    b = np.where(small, 0.5 - th2 / 24 + th2**2 / 720 - th2**3 / 40320, (1 - np.cos(th)) / safe)
-    c = np.where(small, 1 / 6 - th2 / 120 + th2**2 / 5040 - th2**3 / 362880,
-                 (th - np.sin(th)) / (safe * th))
+    a, b, c = exp_coefficients(sigma * sigma * float(u @ u))
     k = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
     k2 = k @ k
     s2 = sigma * sigma

@@ -20,7 +20,11 @@ def skew(w: np.ndarray) -> np.ndarray:
                      np.stack([-w[..., 1], w[..., 0], z], -1)], -2)
 
 
-def _coeffs_np(th2: np.ndarray):
+def exp_coefficients(th2: np.ndarray):
+    """a = sin t / t, b = (1 - cos t) / t^2, c = (t - sin t) / t^3 at t^2 = th2 (arrays).
+
+    Taylor series below ``_SMALL_ANGLE_SQ`` (no cancellation, no 0/0).
+    """
     small = th2 < _SMALL_ANGLE_SQ
     safe = np.where(small, 1.0, th2)
     th = np.sqrt(safe)
@@ -35,7 +39,7 @@ def _coeffs_np(th2: np.ndarray):
 def se3_exp(v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exponential of body twists. v, u : (..., 3) -> R : (..., 3, 3), p : (..., 3)."""
     th2 = np.sum(u * u, axis=-1)
-    a, b, c = _coeffs_np(th2)
+    a, b, c = exp_coefficients(th2)
     k = skew(u)
     k2 = k @ k
     eye = np.eye(3)

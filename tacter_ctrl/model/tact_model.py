@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import time
 from collections.abc import Mapping
 
@@ -21,6 +20,7 @@ from tacter_ctrl.model.closed_form import (
     node_fractions,
 )
 from tacter_ctrl.model.layout import Topology, stack_events, topology_for
+from tacter_ctrl.model.lcp import solve_tension_lcp
 from tacter_ctrl.model.result import FKResult, TipJacobian
 from tacter_ctrl.model.shooting import (
     NewtonOutcome,
@@ -416,7 +416,7 @@ class TactModel:
                 C = self._stroke_matrix(act_k)
             Cs = C[np.ix_(idx, idx)]
             a = fk.tendon_strokes[idx] - Cs @ lam[idx] - cmd[idx]
-            sub = _solve_lcp(Cs, a)
+            sub = solve_tension_lcp(Cs, a)
             if sub is None:
                 raise SolverError("no tension set produces these strokes (stroke map not "
                                   "monotone here); check the commanded strokes")
@@ -438,22 +438,3 @@ class TactModel:
             e[j] = 1.0
             cols.append(self.solve(act.replace(tensions=e), nodes=False).tendon_strokes - base)
         return np.array(cols).T
-
-
-def _solve_lcp(C: np.ndarray, a: np.ndarray, eps: float = 1e-12) -> np.ndarray | None:
-    """lambda >= 0, w = a + C lambda >= 0, lambda . w = 0, by enumerating active sets."""
-    n = len(a)
-    scale = max(1.0, float(np.max(np.abs(a))))
-    for size in range(n, -1, -1):
-        for active in itertools.combinations(range(n), size):
-            lam = np.zeros(n)
-            idx = list(active)
-            if idx:
-                try:
-                    lam[idx] = np.linalg.solve(C[np.ix_(idx, idx)], -a[idx])
-                except np.linalg.LinAlgError:
-                    continue
-            w = a + C @ lam
-            if np.all(lam >= -eps) and np.all(np.delete(w, idx) >= -eps * scale):
-                return np.maximum(lam, 0.0)
-    return None
