@@ -155,8 +155,12 @@ class TipKinematics:
         T = solve_tension_lcp(C, s0 - cmd)
         return (np.zeros(len(cmd)) if T is None else T), C, s0
 
-    def evaluate(self, a) -> KinematicsEval:
-        """Tip, tensions and Jacobians at axis positions ``a`` (n_axes,) m / rad."""
+    def evaluate(self, a, pull: bool = False) -> KinematicsEval:
+        """Tip, tensions and Jacobians at axis positions ``a`` (n_axes,) m / rad.
+
+        pull : the Jacobian columns of slack tendons are those of pulling them once taut
+            (the one-sided derivative a controller needs to take up slack; ``taut`` still
+            tells which are slack). Default: a slack tendon's column is zero."""
         a = np.asarray(a, dtype=float)
         if a.shape != (self.n_axes,):
             raise InputError(f"axis positions must have shape ({self.n_axes},), got {a.shape}")
@@ -170,10 +174,11 @@ class TipKinematics:
         cmd[self._ti] = a[self._ta]
         s_now = np.asarray(s).ravel() + self.compliance * T
         taut = (T > 1e-9) | (cmd >= s_now - self.taut_tolerance)
+        use = np.ones(self.n_t, dtype=bool) if pull else taut
         n_t = self.n_t
         JT_q = np.zeros((n_t, self.n_q))        # dT/dq (non-tension inputs)
         JT_s = np.zeros((n_t, n_t))             # dT/d(carriage stroke), model tendon order
-        idx = np.flatnonzero(taut)
+        idx = np.flatnonzero(use)
         if idx.size:
             Cinv = np.linalg.inv(C[np.ix_(idx, idx)])
             JT_s[np.ix_(idx, idx)] = Cinv

@@ -12,7 +12,7 @@ V); this module is the one place that parses it. Keys (``*`` = required)::
       translation_travel_mm*: 30
       axes*: [outer, inner_left, inner_right, inner_translation, base_insertion, base_roll]
       base_stage: {insertion_travel_mm: [0, 40], insertion_lead_mm: 2.0,      # base-stage axes
-                   insertion_max_speed_mm_per_s: 5, roll_range_deg: [-90, 90],
+                   insertion_max_speed_mm_per_s: 5, roll_range_deg: [-180, 180],
                    roll_counts_per_deg: 100, roll_max_speed_deg_per_s: 20}
       frame_rate_hz: 1000                  # sensor-frame stream of the device
       tendon_min_stroke_mm: -0.5           # how far a tendon axis may go below its taut zero
@@ -443,7 +443,7 @@ def _base_stage(raw, accel_per_speed: float, counts_per_turn: float,
     lo, hi = pair("insertion_travel_mm", [0.0, 40.0])
     lead = _num(b, "insertion_lead_mm", w, 2.0, positive=True, source=source) * 1e-3
     v_ins = _num(b, "insertion_max_speed_mm_per_s", w, 5.0, positive=True, source=source) * 1e-3
-    rlo, rhi = pair("roll_range_deg", [-90.0, 90.0])
+    rlo, rhi = pair("roll_range_deg", [-180.0, 180.0])
     cpd = _num(b, "roll_counts_per_deg", w, 100.0, positive=True, source=source)
     v_roll = math.radians(_num(b, "roll_max_speed_deg_per_s", w, 20.0, positive=True,
                                source=source))

@@ -79,19 +79,9 @@ def test_true_base_follows_the_base_stage(env):
         assert rig.read().position("base_roll") == pytest.approx(np.radians(10.0), abs=1e-3)
 
 
-#: the tip must pass the base axis (R side: the bending plane sweeps ~120 deg within ~0.6 s)
-#: with a 1.3-1.7 mm lateral model error: the 20 deg/s roll stage cannot turn the plane
-#: fast enough, and the robot bends in one plane only -> max 1.7-1.9 mm (mean 0.3-0.45 mm
-#: passes). The outer loop's own prediction of this unavoidable error is 1.3-1.6 mm.
-ROLL_LIMITED = {"OS-IF-R", "OB-IF-R"}
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [
-    pytest.param(n, marks=pytest.mark.xfail(strict=True, reason="roll-stage speed limit"))
-    if n in ROLL_LIMITED else n
-    for n in [f"{o}-{i}-{s}" for o in ("OS", "OB") for i in ("IN", "IH", "IF")
-              for s in ("L", "R")]])
+@pytest.mark.parametrize("name", [f"{o}-{i}-{s}" for o in ("OS", "OB") for i in ("IN", "IH", "IF")
+                                  for s in ("L", "R")])
 def test_paper_configurations_closed_loop(env, name):
     robot, model, cfg, plans = env
     with _rig(robot, cfg, plans[name]) as rig, SimulatedTracker(rig, seed=1) as tr:
@@ -99,6 +89,9 @@ def test_paper_configurations_closed_loop(env, name):
     assert res.completed
     assert res.mean_error <= CLOSED_LOOP_MEAN_M, res.summary()
     assert res.max_error <= CLOSED_LOOP_MAX_M, res.summary()
+    # between the samples too (a slowed run is not scored only where it is on the path)
+    assert res.max_tick_error <= CLOSED_LOOP_MAX_M, res.summary()
+    assert res.slowdown <= 3.0 + 1e-9
 
 
 class _DropoutTracker:
@@ -168,10 +161,7 @@ def phantom_plans():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("phantom", ["typical", "narrow", pytest.param(
-    "deviated", marks=pytest.mark.xfail(strict=True, reason="mean 0.57 mm: the virtual "
-                                        "fixture (plan runs 0.34 mm from a margin) slows the "
-                                        "corrections; 0.45 mm without it"))])
+@pytest.mark.parametrize("phantom", ["typical", "narrow", "deviated"])
 def test_phantom_plan_closed_loop(env, phantom_plans, phantom):
     robot, model, cfg, _ = env
     from tacter_ctrl.anatomy import load_scenario
@@ -183,3 +173,4 @@ def test_phantom_plan_closed_loop(env, phantom_plans, phantom):
     assert res.completed, res.summary()
     assert res.mean_error <= CLOSED_LOOP_MEAN_M, res.summary()
     assert res.max_error <= CLOSED_LOOP_MAX_M, res.summary()
+    assert res.max_tick_error <= CLOSED_LOOP_MAX_M, res.summary()

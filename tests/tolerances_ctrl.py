@@ -18,3 +18,11 @@ TELEOP_DIRECTION_COS = 0.9
 TELEOP_HOLD_DRIFT_M = 0.25e-3
 #: closed-loop target reached through the OpenIGTLink bridge: setpoint equals the sent point
 IGTL_POINT_M = 1e-6
+#: outer loop re-timing: predicted max error after re-timing OB-IF-R with the rig's bias.
+#: The target is RollSchedulerOptions.retime_error (0.35 mm) or the 3x slow-down cap,
+#: whichever comes first; at the cap 0.44 mm is predicted (runs then measure 0.35-0.45 mm)
+RETIME_PREDICTED_M = 0.6e-3
+#: DLS with every tendon slack: model tip error after 3 s of tracking a 1 N bend (5.3 mm of
+#: tip motion, m); measured 0 after 1.75 s (the straight robot's singular damping slows the
+#: first second)
+SLACK_TRACK_M = 0.05e-3

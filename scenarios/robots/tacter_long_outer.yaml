@@ -40,7 +40,7 @@ rig:                                     # actuation and sensing (parsed by hard
   translation_travel_mm: 30
   axes: [outer, inner_left, inner_right, inner_translation, base_insertion, base_roll]
   base_stage: {insertion_travel_mm: [0, 40], insertion_lead_mm: 2.0, insertion_max_speed_mm_per_s: 5,
-               roll_range_deg: [-90, 90], roll_counts_per_deg: 100, roll_max_speed_deg_per_s: 20}   # base stage (ASSUMPTION)
+               roll_range_deg: [-180, 180], roll_counts_per_deg: 100, roll_max_speed_deg_per_s: 20}   # base stage (ASSUMPTION; +-180: the paper turns the robot for a full 360 deg workspace, and a +-90 stage would have to flip 180 deg where a corrected path passes the axis)
   tension_sensor: {gamma_deg: 52, range_n: 15, amplifier_gain: 13, lowpass_hz: 20,
                    sensitivity_mv_per_n: 12.24, offset_v: 0.25, noise_mv: 2.0,   # FSS015 0.12 mV/gf; pot-trimmed baseline; RMS at the amp output (ASSUMPTION)
                    sensors: [{axis: outer, offset_v: 0.25, gain_n_per_v: 6.2845},    # per-sensor calibration F = gain (V - offset)

@@ -116,10 +116,26 @@ class TipController:
         """Forget the accumulated correction."""
         self.delta[:] = 0.0
 
-    def _dls(self, J, e):
+    def _dls(self, J, e, slack=None):
         """Damped least squares with damping that grows near singularities (Maciejewski /
-        Nakamura): the singular directions slow down, the others keep their speed."""
-        W = self.w
+        Nakamura): the singular directions slow down, the others keep their speed.
+
+        slack : (n_axes,) bool, tendon axes whose tendon is slack; ``J`` then holds their
+        pulling columns (:meth:`TipKinematics.evaluate` with ``pull``). A slack tendon may be
+        pulled (the step takes up the slack first, the loop keeps integrating the error) but
+        paying it out further moves nothing: where the step would, its column is dropped and
+        the step solved again. Without this, a controller that slackened every tendon has a
+        zero Jacobian and stays there."""
+        step, sig = self._dls_w(J, e, self.w)
+        if slack is not None and np.any(slack):
+            out = slack & (step < 0)
+            if np.any(out):
+                W = self.w.copy()
+                W[out] = 0.0
+                step, sig = self._dls_w(J, e, W)
+        return step, sig
+
+    def _dls_w(self, J, e, W):
         Js = J * np.sqrt(W)
         U, S, Vt = np.linalg.svd(Js, full_matrices=False)
         lam = np.full(S.shape, self.o.damping)
@@ -130,6 +146,13 @@ class TipController:
         gain = S / (S ** 2 + lam ** 2)
         step = np.sqrt(W) * (Vt.T @ (gain * (U.T @ e)))
         return step, float(S[-1])
+
+    def _slack(self, ev) -> np.ndarray:
+        """(n_axes,) bool: tendon axes whose tendon is slack in ``ev``."""
+        out = np.zeros(len(self.w), dtype=bool)
+        for i, k in self.kin.tendon_axes:
+            out[i] = not bool(ev.taut[k])
+        return out
 
     def _singular_scale(self, sig: float) -> float:
         """Reported slow-down near a singularity (1: none); the DLS damping applies it."""
@@ -203,9 +226,9 @@ class TipController:
         ``p_ref`` (3,) m (base frame), with the estimator's bias (3,) m; ``dt`` s."""
         a_ff = np.asarray(a_ff, dtype=float)
         a_old = np.clip(a_ff + self.delta, self.lo, self.hi)
-        ev = self.kin.evaluate(a_old)
+        ev = self.kin.evaluate(a_old, pull=True)
         e = np.asarray(p_ref) - (ev.p + np.asarray(bias))
-        step, sig = self._dls(ev.J, e)
+        step, sig = self._dls(ev.J, e, self._slack(ev))
         sing = self._singular_scale(sig)
         delta = self.delta + self.o.gain * step
         delta = np.clip(delta, -self.max_delta, self.max_delta)
@@ -222,8 +245,8 @@ class TipController:
         """One teleop step: command for a tip velocity ``v_tip`` (3,) m/s, base frame;
         ``bias`` (3,) m, the estimator's, for the clearance of the estimated true body."""
         a_now = np.asarray(a_now, dtype=float)
-        ev = self.kin.evaluate(a_now)
-        step, sig = self._dls(ev.J, np.asarray(v_tip, dtype=float) * dt)
+        ev = self.kin.evaluate(a_now, pull=True)
+        step, sig = self._dls(ev.J, np.asarray(v_tip, dtype=float) * dt, self._slack(ev))
         sing = self._singular_scale(sig)
         a_new = a_now + step
         a_lim, s1, why = self._limits(a_now, a_new, dt)

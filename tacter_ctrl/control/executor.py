@@ -18,8 +18,10 @@ Closed loop, a *start hold* follows (not scored, its length is in the notes): th
 the first sample for ``acquire_time`` while the estimator converges, the outer loop
 (:class:`~tacter_ctrl.control.reconfigure.RollScheduler`) plans the base roll for the whole
 trajectory from the bias, the roll stage turns to the start roll and the tip settles
-(``hold_settle``, at most ``max_hold``). The trajectory is then run and the tip error is
-taken at every plan sample time (time-aligned: planned tip at t vs the tip at t), against
+(``hold_settle``, at most ``max_hold``). Where the roll stage is too slow for the plan's
+pace the outer loop re-times the trajectory (slower there, same path; noted, with the
+slow-down). The trajectory is then run and the tip error is
+taken at every sample's run time (time-aligned: planned tip at t vs the tip at t), against
 the true tip when the rig can tell it (simulated rig), else against the tracker. A fault
 on the rig stops the run (the rig holds) and is reported.
 """
@@ -57,11 +59,15 @@ class ExecutionOptions:
     :class:`~tacter_ctrl.control.reconfigure.RollScheduler`) when the rig has a roll axis;
     hold_tolerance, hold_settle : after ``acquire_time`` and the time the roll stage needs to
     reach the outer loop's start roll, the start hold ends once the estimated tip is within
-    ``hold_tolerance`` m of the first sample, or ``hold_settle`` s later, or at ``max_hold`` s;
+    ``hold_tolerance`` m of the first sample, or ``hold_settle`` s later, or at ``max_hold`` s
+    (plus the time the roll stage needs to turn to the start roll);
     roll_lead : s the scheduled roll is commanded ahead (the roll stage's ramp and lag);
     replan_running : re-plan the roll during the run as well (off: the schedule planned
     during the start hold from the converged bias is followed; re-planning on the bias of a
-    fast-bending robot, which changes with the configuration, did worse at IF).
+    fast-bending robot, which changes with the configuration, did worse at IF);
+    retime : closed loop with the outer loop, slow the trajectory where the roll stage
+    cannot turn the bending plane fast enough (:meth:`RollScheduler.retime`; the path is
+    the plan's, the run takes longer and the errors are taken at the re-timed sample times).
     """
 
     control_rate: float = 200.0
@@ -77,19 +83,27 @@ class ExecutionOptions:
     max_hold: float = 10.0
     roll_lead: float = 0.0
     replan_running: bool = False
+    retime: bool = True
+    hold_roll_window: float = math.radians(10.0)
+    hold_replan: bool = False
 
 
 @dataclass(frozen=True)
 class ExecutionResult:
     """What a run of a plan did (SI; :meth:`summary` in mm).
 
-    t : (n,) s, plan sample times; tip_planned : (n, 3) m, anatomy frame (base frame if the
-    plan has none); tip_actual : (n, 3) m, same frame (true tip on a simulated rig, tracker
-    otherwise); tip_estimated : (n, 3) m, the estimator's tip (NaN open loop);
+    t : (n,) s, run time of each plan sample (the plan's times unless re-timed, see
+    ``t_plan`` and :attr:`ExecutionOptions.retime`); tip_planned : (n, 3) m, anatomy frame
+    (base frame if the plan has none); tip_actual : (n, 3) m, same frame (true tip on a
+    simulated rig, tracker otherwise); tip_estimated : (n, 3) m, the estimator's tip (NaN
+    open loop);
     errors : (n,) m; final_error, mean_error, max_error : m; closed_loop : bool;
     completed : bool, False when a fault stopped it; faults : list of FaultEvent (FAULT and
     worse) and warnings; telemetry_path : str or None; notes : list of str;
-    rate : Hz of control ticks per second of wall time; ticks : int.
+    rate : Hz of control ticks per second of wall time; ticks : int; truth : what
+    tip_actual is; t_plan : (n,) s, the plan's sample times; tick_t, tick_errors : (m,) s,
+    m, the error at every control tick from the first to the last sample (true tip vs the
+    planned tips interpolated in time; simulated rig only, else None).
     """
 
     t: np.ndarray
@@ -108,6 +122,25 @@ class ExecutionResult:
     rate: float = math.nan
     ticks: int = 0
     truth: str = "true tip"
+    t_plan: np.ndarray | None = None
+    tick_t: np.ndarray | None = None
+    tick_errors: np.ndarray | None = None
+
+    @property
+    def max_tick_error(self) -> float:
+        """m: the largest error at any control tick of the run (between samples too: the
+        true tip against the reference interpolated between the planned tips); NaN when the
+        rig cannot tell its true tip."""
+        if self.tick_errors is None or not np.isfinite(self.tick_errors).any():
+            return math.nan
+        return float(np.nanmax(self.tick_errors))
+
+    @property
+    def slowdown(self) -> float:
+        """Run duration over the plan's (1: run at the plan's pace)."""
+        if self.t_plan is None or len(self.t) < 2 or self.t_plan[-1] <= self.t_plan[0]:
+            return 1.0
+        return float((self.t[-1] - self.t[0]) / (self.t_plan[-1] - self.t_plan[0]))
 
     def summary(self) -> dict:
         """JSON-ready report in mm."""
@@ -115,7 +148,11 @@ class ExecutionResult:
                 "final_error_mm": round(self.final_error * 1e3, 4),
                 "mean_error_mm": round(self.mean_error * 1e3, 4),
                 "max_error_mm": round(self.max_error * 1e3, 4),
+                "max_tick_error_mm": (None if math.isnan(self.max_tick_error)
+                                      else round(self.max_tick_error * 1e3, 4)),
                 "samples": int(len(self.t)), "truth": self.truth,
+                "duration_s": round(float(self.t[-1] - self.t[0]), 3) if len(self.t) else 0.0,
+                "slowdown": round(self.slowdown, 3),
                 "faults": [f"{e.code.name}: {e.message}" for e in self.faults],
                 "notes": list(self.notes), "telemetry": self.telemetry_path,
                 "control_ticks": self.ticks, "ticks_per_wall_s": round(self.rate, 1)}
@@ -273,6 +310,9 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
     wall0 = time.perf_counter()
     from hardware.errors import RigFault, SafetyViolation
 
+    t_run = t_plan
+    tick_t: list = []
+    tick_err: list = []
     try:
         # -- approach the first sample (not scored)
         send(targets[0])
@@ -289,6 +329,7 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
         rig.wait(0.2)
         sched = None
         hold = 0.0
+
         if loop is not None:
             # start hold: closed loop at the first sample (not scored) -- the estimator
             # converges, the outer loop picks the start roll, the rig rolls there and settles
@@ -297,9 +338,12 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
             if opts.reconfigure and "base_roll" in loop.kin.base_axes:
                 from tacter_ctrl.control.reconfigure import RollScheduler
 
-                sched = RollScheduler(loop.kin, cfg, t_plan, targets, tip_ref)
+                sched = RollScheduler(loop.kin, cfg, t_plan, targets, tip_ref,
+                                      max_delta=getattr(loop.controller, "max_delta", None))
             t_acq = rig.now()
             ir = loop.kin.base_axes.get("base_roll")
+            roll0 = float(rig.read().positions[ir]) if ir is not None else 0.0
+            committed = None
             roll_since = None
             err = float("nan")
             b_f = None
@@ -307,11 +351,22 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                 th = rig.now() - t_acq
                 ff0 = targets[0].copy()
                 if sched is not None and th >= opts.acquire_time:
-                    if sched.due(th):
+                    if committed is None or (opts.hold_replan and sched.due(th)):
                         b_f = _smooth_bias(b_f, loop.estimator.bias, sched)
-                        # free start roll (the bias is low-passed so it does not jitter)
-                        sched.plan(-dtc, b_f, None, stamp=th,
-                                   z_now=sched.axial_of(targets[0]))
+                        # the first plan picks the start roll freely (nearest the stage's
+                        # roll on a tie); re-plans (``hold_replan``) keep it within
+                        # ``hold_roll_window`` of it: the bias changes as the robot rolls,
+                        # and flipping between equally good schedules would keep the stage
+                        # turning (the bias is low-passed so it does not jitter either)
+                        replan = sched.retime if opts.retime else sched.plan
+                        if committed is None:
+                            replan(-dtc, b_f, None, stamp=th,
+                                   z_now=sched.axial_of(targets[0]),
+                                   anchor=float(rig.read().positions[ir]))
+                            committed = float(sched.roll[0])
+                        else:
+                            replan(-opts.hold_roll_window / max(sched.omega, 1e-9), b_f,
+                                   committed, stamp=th, z_now=sched.axial_of(targets[0]))
                     ff0[ir] = sched.roll[0]
                 send(loop.step(ff0, tip_ref[0]))
                 rig.wait(dtc)
@@ -324,42 +379,60 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                     if roll_since is not None and (th >= roll_since + opts.hold_settle or (
                             err <= opts.hold_tolerance and th >= roll_since + 0.2)):
                         break
-                if th >= opts.max_hold:
-                    notes.append(f"start hold ended at its {opts.max_hold:.1f} s limit with "
+                # the limit grows by the time the stage needs to turn to the start roll
+                t_roll = 0.0 if sched is None else abs(sched.roll[0] - roll0) / max(
+                    float(cfg.axis_max_speed[ir]), 1e-9)
+                if th >= opts.max_hold + t_roll:
+                    notes.append(f"start hold ended at its {opts.max_hold + t_roll:.1f} s "
+                                 f"limit with "
                                  f"the estimated tip {err * 1e3:.2f} mm from the first sample")
                     break
             hold = rig.now() - t_acq
             if sched is not None:
                 sched.reset_clock()        # re-plans count from the run's plan time now
+                t_run = sched.t.copy()
+                if sched.slowdown > 1.0 + 1e-6:
+                    notes.append(
+                        f"re-timed for the roll stage: {t_plan[-1] - t_plan[0]:.2f} s -> "
+                        f"{t_run[-1] - t_run[0]:.2f} s ({sched.slowdown:.2f}x; predicted max "
+                        f"error {sched.plan_pace_error * 1e3:.2f} -> "
+                        f"{np.max(sched.errors(b_f)) * 1e3:.2f} mm)")
             notes.append(f"start hold (closed loop at the first sample, not scored): "
                          f"{hold:.2f} s")
         if tracker is not None and loop is None:
             tracker.read()
         take_events()
-        # -- run
+        # -- run (on the re-timed sample times when the outer loop slowed the trajectory)
         start = rig.now()
         k_next = 0
-        t_end = t_plan[-1] + opts.settle_time
+        t_end = t_run[-1] + opts.settle_time
         next_progress = 0.0
+        dense = hasattr(rig, "true_tip_pose")
+        planned_base = np.asarray(tr.tip_base, dtype=float)
         while True:
             t = rig.now() - start
-            while k_next < n and t_plan[k_next] <= t + 1e-9:
+            if dense and t_run[0] <= t <= t_run[-1] + 1e-9:
+                tick_t.append(t)
+                tick_err.append(float(np.linalg.norm(
+                    np.asarray(rig.true_tip_pose()[0], float)
+                    - _interp_rows(t_run, planned_base, t))))
+            while k_next < n and t_run[k_next] <= t + 1e-9:
                 actual[k_next] = _tip_now(rig, tracker, last_em)
                 if loop is not None:
                     estimated[k_next] = loop.estimated_tip()
                 k_next += 1
             if t >= t_end - 1e-9:
                 break
-            ff = _interp_rows(t_plan, targets, t + lead)
+            ff = _interp_rows(t_run, targets, t + lead)
             if loop is not None:
                 if sched is not None:
                     if opts.replan_running and sched.due(t):
                         # running: the bias follows the configuration; no smoothing
                         b_f = _smooth_bias(b_f, loop.estimator.bias, sched, tau=0.0)
                         sched.plan(t, b_f, float(loop.command[ir]),
-                                   z_now=sched.axial_of(_interp_rows(t_plan, targets, t)))
+                                   z_now=sched.axial_of(_interp_rows(t_run, targets, t)))
                     ff[ir] = sched.roll_at(t + max(lead, opts.roll_lead))
-                cmd = loop.step(ff, _interp_rows(t_plan, tip_ref, t + lead))
+                cmd = loop.step(ff, _interp_rows(t_run, tip_ref, t + lead))
             else:
                 cmd = ff
                 if tracker is not None:
@@ -412,7 +485,10 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
     log = getattr(rig, "recorder", None)
     path = getattr(log, "path", None) if log is not None else None
     return ExecutionResult(
-        t=t_plan, tip_planned=planned_out, tip_actual=actual_out, tip_estimated=est_out,
+        t=np.asarray(t_run, dtype=float), t_plan=t_plan, tip_planned=planned_out,
+        tip_actual=actual_out, tip_estimated=est_out,
+        tick_t=np.asarray(tick_t) if tick_t else None,
+        tick_errors=np.asarray(tick_err) if tick_err else None,
         errors=err, final_error=float(err[-1]) if ok[-1] else math.nan,
         mean_error=float(np.mean(err[ok])) if ok.any() else math.nan,
         max_error=float(np.max(err[ok])) if ok.any() else math.nan,

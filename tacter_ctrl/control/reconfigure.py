@@ -49,6 +49,14 @@ class RollSchedulerOptions:
     tension_fraction : of each ceiling used for the reach; margin : rad kept from the travel;
     error_cap : m, predicted errors beyond it cost ``over_weight`` times more (keeps the max
     error down, e.g. at the start of a trajectory that bends away from the error).
+    retime_error : m, :meth:`RollScheduler.retime` slows the trajectory where the predicted
+    error exceeds it (and the unconstrained roll would do ``retime_slack`` m better);
+    retime_factor : stretch of the intervals within ``retime_window`` samples of such a sample,
+    per iteration (at most ``retime_iterations``); max_slowdown : the re-timed duration is at
+    most this times the plan's; anchor_weight : m^2 per rad^2 of a free start roll away from
+    the roll the stage is at (180 deg ~ (0.3 mm)^2: of two equal schedules, e.g. bent
+    one way at phi or the other at phi + 180 deg, the nearer start wins and re-plans do
+    not flip between them).
     """
 
     grid_step: float = math.radians(1.0)
@@ -60,6 +68,13 @@ class RollSchedulerOptions:
     margin: float = math.radians(2.0)
     error_cap: float = 0.5e-3
     over_weight: float = 0.0
+    retime_error: float = 0.35e-3
+    retime_slack: float = 0.1e-3
+    retime_factor: float = 1.3
+    retime_window: int = 2
+    max_slowdown: float = 3.0
+    retime_iterations: int = 30
+    anchor_weight: float = 1e-8
 
 
 class RollScheduler:
@@ -74,10 +89,13 @@ class RollScheduler:
     """
 
     def __init__(self, kin, cfg, t_plan, targets, tip_ref,
-                 options: RollSchedulerOptions | None = None):
+                 options: RollSchedulerOptions | None = None,
+                 max_delta: np.ndarray | None = None):
         self.o = options or RollSchedulerOptions()
         self.kin = kin
         self.t = np.asarray(t_plan, dtype=float)
+        #: (n,) s, the plan's own sample times (:attr:`t` is the re-timed run, see retime)
+        self.t_plan = self.t.copy()
         self.targets = np.asarray(targets, dtype=float)
         self.tip_ref = np.asarray(tip_ref, dtype=float)
         n = len(self.t)
@@ -90,8 +108,12 @@ class RollScheduler:
         self.omega = self.o.speed_fraction * float(cfg.axis_max_speed[self.i_roll])
         self.grid = np.arange(self.lo, self.hi + 1e-12, self.o.grid_step)
         self.reach = self._reach(cfg)
+        if max_delta is not None:
+            self.reach = self._local_reach(np.asarray(max_delta, dtype=float))
         self.roll = self.targets[:, self.i_roll].copy()
         self.replans = 0
+        #: m, the largest predicted error at the plan's own pace (set by :meth:`retime`)
+        self.plan_pace_error = math.nan
         self._last = -math.inf
         self._hist: list = []
         self.gradient = np.zeros(3)
@@ -139,6 +161,33 @@ class RollScheduler:
             out[k] = (min(lo, m), max(hi, m))
         return out
 
+    def _local_reach(self, max_delta: np.ndarray, n_eval: int = 40) -> np.ndarray:
+        """(n, 2) m: :attr:`reach` cut to the in-plane deflection that the plan's axis
+        positions with one tendon axis moved by -+ ``max_delta`` reach (at most ``n_eval``
+        samples evaluated, linear in between)."""
+        kin = self.kin
+        n = len(self.t)
+        ks = np.unique(np.linspace(0, n - 1, min(n, n_eval)).round().astype(int))
+        lo_k, hi_k = np.zeros(len(ks)), np.zeros(len(ks))
+        ir = self.i_roll
+        for j, k in enumerate(ks):
+            a = self.targets[k]
+            c, s = math.cos(a[ir]), math.sin(a[ir])
+            m = [c * self.tip_ref[k, 0] + s * self.tip_ref[k, 1]]
+            for i, _ in kin.tendon_axes:
+                for sign in (-1.0, 1.0):
+                    b = a.copy()
+                    b[i] += sign * max_delta[i]
+                    p = kin.tip(b)
+                    m.append(c * p[0] + s * p[1])
+            lo_k[j], hi_k[j] = min(m), max(m)
+        lo = np.interp(np.arange(n), ks, lo_k)
+        hi = np.interp(np.arange(n), ks, hi_k)
+        out = self.reach.copy()
+        out[:, 0] = np.maximum(out[:, 0], np.minimum(lo, out[:, 1]))
+        out[:, 1] = np.minimum(out[:, 1], np.maximum(hi, out[:, 0]))
+        return out
+
     # -- planning ----------------------------------------------------------------------------
     def errors(self, bias, roll: np.ndarray | None = None) -> np.ndarray:
         """(n,) m: predicted off-plane + out-of-reach error of a roll schedule (default: the
@@ -179,7 +228,8 @@ class RollScheduler:
         return np.clip(G, -0.0524, 0.0524)
 
     def plan(self, t_now: float, bias, roll_now: float | None = None,
-             stamp: float | None = None, z_now: float | None = None) -> np.ndarray:
+             stamp: float | None = None, z_now: float | None = None,
+             anchor: float | None = None) -> np.ndarray:
         """Re-plan the roll of every sample after ``t_now`` (plan time, s).
 
         bias : (3,) m, the estimator's model-error tip offset (base frame);
@@ -187,10 +237,10 @@ class RollScheduler:
         will reach it); stamp : s, the time :meth:`due` counts from (default ``t_now``);
         z_now : m, the axial advance commanded now (:meth:`axial_of`): recorded with the
         bias for :meth:`bias_gradient`; the bias of sample k is predicted as
-        ``bias + G (axial_k - z_now)``.
+        ``bias + G (axial_k - z_now)``; anchor : rad, the roll the stage is at, for a free
+        start (``anchor_weight``).
         Returns the schedule (n,) rad (also kept in :attr:`roll`).
         """
-        o = self.o
         self._last = t_now if stamp is None else stamp
         self.replans += 1
         k0 = int(np.searchsorted(self.t, t_now, side="right")) if roll_now is not None else 0
@@ -204,16 +254,29 @@ class RollScheduler:
             p = self.tip_ref[k0:] - bias - np.outer(self.axial[k0:] - z_now, G)
         else:
             p = self.tip_ref[k0:] - bias
+        self.roll[k0:] = self._dp(k0, p, roll_now, t_now, anchor)
+        return self.roll
+
+    def _dp(self, k0: int, p: np.ndarray, roll_now: float | None, t_now: float,
+            anchor: float | None = None) -> np.ndarray:
+        """Dynamic programme over the roll grid for samples ``k0..`` with corrected targets
+        ``p`` (n - k0, 3); returns their rolls (rad)."""
+        o = self.o
         g = self.grid
         cost = self._cost(p[:, 0:1], p[:, 1:2], self.reach[k0:], g[None, :])
         over = np.maximum(np.sqrt(cost) - o.error_cap, 0.0)
         cost = cost + o.over_weight * over ** 2
-        cost += o.plan_weight * (g[None, :] - self.targets[k0:, self.i_roll:self.i_roll + 1]) ** 2
+        # the plan's roll up to a half turn: phi and phi + pi (bent the other way) are alike
+        d_plan = g[None, :] - self.targets[k0:, self.i_roll:self.i_roll + 1]
+        d_plan = (d_plan + math.pi / 2) % math.pi - math.pi / 2
+        cost += o.plan_weight * d_plan ** 2
         n, G = cost.shape
         back = np.zeros((n, G), dtype=np.int32)
         idx = np.arange(G)
         if roll_now is None:
             acc = cost[0].copy()
+            if anchor is not None:
+                acc += o.anchor_weight * (g - anchor) ** 2
         else:
             dt0 = max(self.t[k0] - t_now, 0.0)
             ok = np.abs(g - roll_now) <= self.omega * dt0 + o.grid_step
@@ -239,8 +302,70 @@ class RollScheduler:
         for k in range(n - 1, -1, -1):
             path[k] = j
             j = back[k, j]
-        self.roll[k0:] = g[path]
-        return self.roll
+        return g[path]
+
+    def retime(self, t_now: float, bias, roll_now: float | None = None,
+               stamp: float | None = None, z_now: float | None = None,
+               anchor: float | None = None) -> np.ndarray:
+        """Plan the roll (as :meth:`plan`, no bias history) on a re-timed trajectory: slow the
+        samples where the roll stage cannot turn the bending plane fast enough.
+
+        Why: TACTER bends in one plane, so where the corrected target passes close to the base
+        axis (an off-plane model error while the robot is nearly straight) the plane must
+        sweep up to 90 deg within a few samples; at the plan's pace the 20 deg/s stage lags
+        and the tip error grows to 1.5-2 mm (the DLS Jacobian is singular along that
+        direction: no small actuator motion helps). Time scaling is the remedy the controller
+        itself cannot apply. Starting from the plan's timing, the intervals within
+        ``retime_window`` samples of every sample whose predicted error exceeds
+        ``retime_error`` (and that a free roll would reach ``retime_slack`` better) are
+        stretched by ``retime_factor``, and the schedule is re-planned, until no such sample is
+        left, ``retime_iterations`` pass, or the duration reaches ``max_slowdown`` times the
+        plan's. Only the timing changes: the samples (path) and their order are the plan's.
+
+        Returns the run's sample times (n,) s (also kept in :attr:`t`; :attr:`roll` holds the
+        schedule). Before the run only (``roll_now`` None or the roll at the first sample).
+        ``z_now`` is recorded with the bias for :meth:`bias_gradient`, and ``anchor`` weighs a
+        free start, as in :meth:`plan`.
+        """
+        o = self.o
+        bias = np.asarray(bias, dtype=float)
+        if z_now is not None:
+            self._hist.append((float(z_now), *bias))
+        t0 = self.t_plan
+        dt = np.diff(t0)
+        n = len(t0)
+        p = self.tip_ref - bias
+        # the best each sample could do with a roll free of the speed limit
+        ideal = np.sqrt(np.min(self._cost(p[:, 0:1], p[:, 1:2], self.reach,
+                                          self.grid[None, :]), axis=1))
+        span = max(t0[-1] - t0[0], 1e-9)
+        self._last = t_now if stamp is None else stamp
+        self.replans += 1
+        for _ in range(max(o.retime_iterations, 1)):
+            self.t = np.concatenate([[t0[0]], t0[0] + np.cumsum(dt)])
+            self.roll[:] = self._dp(0, p, roll_now, t_now, anchor)
+            e = self.errors(bias)
+            if _ == 0:
+                self.plan_pace_error = float(np.max(e))
+            bad = np.flatnonzero((e > o.retime_error) & (e > ideal + o.retime_slack))
+            if bad.size == 0 or n < 2 or self.t[-1] - t0[0] >= o.max_slowdown * span - 1e-9:
+                break
+            grow = np.zeros(n - 1, dtype=bool)
+            for k in bad:
+                grow[max(k - o.retime_window, 0):min(k + o.retime_window, n - 1)] = True
+            dt_new = np.where(grow, dt * o.retime_factor, dt)
+            cap = o.max_slowdown * span
+            if t0[0] + dt_new.sum() - t0[0] > cap:     # the last stretch up to the cap only
+                extra = dt_new.sum() - dt.sum()
+                dt_new = dt + (dt_new - dt) * max(cap - dt.sum(), 0.0) / max(extra, 1e-12)
+            dt = dt_new
+        return self.t
+
+    @property
+    def slowdown(self) -> float:
+        """Re-timed duration / the plan's (1: not re-timed)."""
+        span = self.t_plan[-1] - self.t_plan[0]
+        return 1.0 if span <= 0 else float((self.t[-1] - self.t[0]) / span)
 
     def axial_of(self, a) -> float:
         """m: axial advance (base insertion + tube translations) of axis positions ``a``."""

@@ -1,0 +1,118 @@
+"""Outer loop (roll schedule, re-timing) and the DLS step with slack tendons.
+
+Synthetic, deterministic: the bias is the one the estimator converges to on the simulated rig
+(true base tilted 1.3 deg, rolled 1.5 deg, inner E 30 % low), no rig in the loop."""
+
+import math
+
+import numpy as np
+import pytest
+
+from estimators.tip_model import TipKinematics
+from hardware.rig_config import rig_config
+from tacter_ctrl.control.controller import TipController
+from tacter_ctrl.control.executor import plan_axis_targets
+from tacter_ctrl.control.reconfigure import RollScheduler
+from tacter_ctrl.control.trajectories import paper_configurations
+from tests.tolerances_ctrl import RETIME_PREDICTED_M, SLACK_TRACK_M
+
+#: off-plane model error of the simulated true robot at the start of an R trajectory (m)
+BIAS = np.array([-1.0e-3, -1.49e-3, 0.45e-3])
+
+
+@pytest.fixture(scope="module")
+def env():
+    from tacter_ctrl.model import TactModel
+    from tacter_ctrl.robot_file import load_robot
+
+    robot = load_robot(None)
+    model = TactModel(robot)
+    cfg = rig_config(robot)
+    kin = TipKinematics.from_rig_config(model, cfg)
+    return model, cfg, kin, paper_configurations(model)
+
+
+def _sched(env, name, local=True):
+    model, cfg, kin, plans = env
+    tr = plans[name].trajectory
+    targets, _ = plan_axis_targets(tr, cfg)
+    md = TipController(kin, cfg).max_delta if local else None
+    return RollScheduler(kin, cfg, tr.t, targets, np.asarray(tr.tip_base), max_delta=md)
+
+
+def test_retime_slows_where_the_roll_stage_cannot_follow(env):
+    """OB-IF-R: the corrected path passes the base axis; at the plan's pace the 20 deg/s stage
+    leaves > 1 mm of predicted error, re-timed it stays under the target. Only the timing
+    changes, never faster than the plan, within the slow-down cap, at the stage's speed."""
+    s = _sched(env, "OB-IF-R")
+    t_plan = s.t_plan.copy()
+    t = s.retime(-0.005, BIAS)
+    assert s.plan_pace_error > 1.0e-3
+    assert np.max(s.errors(BIAS)) <= RETIME_PREDICTED_M
+    assert np.all(np.diff(t) >= np.diff(t_plan) - 1e-12)
+    assert 1.0 < s.slowdown <= s.o.max_slowdown + 1e-9
+    rate = np.abs(np.diff(s.roll)) / np.diff(t)
+    assert np.all(rate <= s.omega + s.o.grid_step / np.diff(t) + 1e-9)
+    assert s.roll.min() >= s.lo - 1e-12 and s.roll.max() <= s.hi + 1e-12
+
+
+def test_retime_leaves_an_easy_plan_alone(env):
+    s = _sched(env, "OB-IH-L")
+    t = s.retime(-0.005, np.zeros(3))
+    assert s.slowdown == pytest.approx(1.0)
+    np.testing.assert_allclose(t, s.t_plan)
+
+
+def test_local_reach_keeps_the_plan_side(env):
+    """The fast loop corrects around the plan's feed-forward: at the end of an R trajectory
+    (inner bent hard right, tip at -x) the mirrored deflection (+x) is not offered."""
+    glob = _sched(env, "OS-IF-R", local=False)
+    loc = _sched(env, "OS-IF-R")
+    m_end = loc.tip_ref[-1, 0]
+    assert m_end < -10e-3
+    assert glob.reach[-1, 1] > -m_end * 0.8           # tension sweep: the other side too
+    assert loc.reach[-1, 1] < 0.0                      # local: stays on the plan's side
+    assert loc.reach[-1, 0] <= m_end <= loc.reach[-1, 1]
+    assert np.all(loc.reach[:, 0] >= glob.reach[:, 0] - 1e-12)
+    assert np.all(loc.reach[:, 1] <= glob.reach[:, 1] + 1e-12)
+
+
+def test_anchor_breaks_ties_toward_the_stage(env):
+    """Robot held straight, bias along y only: rolls of +90 and -90 deg (bent the other way)
+    are equally good; the free start goes to the one nearer the stage's roll."""
+    model, cfg, kin, plans = env
+    tr = plans["OS-IN-L"].trajectory
+    targets, _ = plan_axis_targets(tr, cfg)
+    n = len(tr.t)
+    s = RollScheduler(kin, cfg, tr.t, np.repeat(targets[:1], n, axis=0),
+                      np.repeat(np.asarray(tr.tip_base)[:1], n, axis=0),
+                      max_delta=TipController(kin, cfg).max_delta)
+    b = np.array([0.0, 0.1e-3, 0.0])      # within the sheathed robot's reach both ways
+    s.plan(-0.005, b, None, anchor=math.radians(60))
+    up = s.roll[0]
+    s.plan(-0.005, b, None, anchor=math.radians(-60))
+    down = s.roll[0]
+    assert up > 0 > down
+    assert abs(abs(up) - abs(down)) <= math.radians(3.0)
+
+
+def test_dls_pulls_a_slack_tendon(env):
+    """Every tendon paid out past taut: the plain Jacobian is zero, yet the controller must
+    take up the slack and bend to the reference (it used to stay straight; the singular
+    damping of the straight robot makes the start slow)."""
+    model, cfg, kin, _ = env
+    T = np.zeros(kin.n_t)
+    T[list(kin.robot.tendon_names).index("inner_left")] = 1.0
+    a_bent = kin.axis_positions(T, {"inner": 20e-3})
+    p_ref = kin.tip(a_bent)
+    straight = kin.axis_positions(np.zeros(kin.n_t), {"inner": 20e-3})
+    a_ff = straight.copy()
+    for i, _ in kin.tendon_axes:
+        a_ff[i] = straight[i] - 0.2e-3                  # 0.2 mm slack on every tendon
+    ev = kin.evaluate(a_ff)
+    assert not ev.taut.any() and np.allclose(ev.J[:, [i for i, _ in kin.tendon_axes]], 0.0)
+    ctl = TipController(kin, cfg)
+    for _ in range(600):
+        step = ctl.track(a_ff, p_ref, np.zeros(3), 1.0 / 200)
+    err = np.linalg.norm(kin.tip(step.command) - p_ref)
+    assert err <= SLACK_TRACK_M, err
