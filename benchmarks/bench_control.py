@@ -6,7 +6,8 @@ the rate is control ticks per wall second with the simulated rig stepped in betw
 own cost is included, so the controller-only rate is higher). The outer loop (roll re-plan,
 :class:`~tacter_ctrl.control.reconfigure.RollScheduler`, 5 Hz) is timed on a 30-sample paper
 configuration and a 400-sample phantom-sized trajectory; its cost per control tick is the
-re-plan time / 40 (one re-plan every 40 ticks at 200 Hz). Baseline in the same run: the
+re-plan time / 40 (one re-plan every 40 ticks at 200 Hz); the re-timing runs once, in the
+start hold, and is reported in re-plans. Baseline in the same run: the
 colleague's first loop (fast DLS only, no outer loop) -> ratio.
 """
 
@@ -92,10 +93,19 @@ def main() -> None:
                          for c in range(tg.shape[1])]).T
         tips = np.array([np.interp(idx, np.arange(len(plan.t)), plan.tip_base[:, c])
                          for c in range(3)]).T
-        sch = RollScheduler(loop.kin, cfg, t_s, rows, tips)
+        t_b = time.perf_counter()
+        sch = RollScheduler(loop.kin, cfg, t_s, rows, tips,
+                            max_delta=loop.controller.max_delta)
+        t_build = time.perf_counter() - t_b
         t_plan = _time(lambda sch=sch: sch.plan(0.5, bias, 0.0, z_now=0.06), 10)
         print(f"outer loop roll re-plan, {n_s} samples: {t_plan * 1e3:.2f} ms "
-              f"({t_plan / 40 * 1e3:.3f} ms per 200 Hz tick at 5 Hz)")
+              f"({t_plan / 40 * 1e3:.3f} ms per 200 Hz tick at 5 Hz); scheduler set-up "
+              f"(reach, local reach) {t_build * 1e3:.0f} ms")
+        t_re = _time(lambda sch=sch: sch.retime(-0.005, bias), 3)
+        print(f"outer loop re-timing (once, in the start hold), {n_s} samples: "
+              f"{t_re * 1e3:.1f} ms = {t_re / t_plan:.1f} re-plans; slow-down "
+              f"{sch.slowdown:.2f}x, predicted max error {sch.plan_pace_error * 1e3:.2f} -> "
+              f"{np.max(sch.errors(bias)) * 1e3:.2f} mm")
         if n_s == 400:
             per_tick = t_loop / n + t_plan / 40
             print(f"closed loop with the outer loop (400-sample plan): {1 / per_tick:.0f} Hz; "

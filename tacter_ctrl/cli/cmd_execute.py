@@ -79,6 +79,9 @@ def run(args) -> int:
         print(f"{mode}: tip error vs plan ({rep['truth']}): final {rep['final_error_mm']:.3f} mm"
               f", mean {rep['mean_error_mm']:.3f} mm, max {rep['max_error_mm']:.3f} mm over "
               f"{rep['samples']} samples; {'completed' if res.completed else 'STOPPED'}")
+        if rep["max_tick_error_mm"] is not None:
+            print(f"  max at any control tick {rep['max_tick_error_mm']:.3f} mm; run "
+                  f"{rep['duration_s']:.2f} s ({rep['slowdown']:.2f}x the plan's duration)")
         for f in rep["faults"]:
             print(f"  fault: {f}")
         for n in rep["notes"]:

@@ -77,6 +77,9 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     print(f"execution ({'closed' if ex.closed_loop else 'open'} loop): tip error final "
           f"{ex.final_error * 1e3:.3f} mm, mean {ex.mean_error * 1e3:.3f} mm, max "
           f"{ex.max_error * 1e3:.3f} mm; {'completed' if ex.completed else 'STOPPED'}")
+    if rep["max_tick_error_mm"] is not None:
+        print(f"  max at any control tick {rep['max_tick_error_mm']:.3f} mm; run "
+              f"{rep['duration_s']:.2f} s ({rep['slowdown']:.2f}x the plan's duration)")
     for f in rep.get("faults", []):
         print(f"  fault: {f}")
     say("writing the report")

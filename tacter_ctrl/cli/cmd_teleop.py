@@ -25,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Tip velocity teleoperation on the rig (simulated by "
                        "default): closed loop on the EM tracker, virtual fixtures from the "
                        "scenario's anatomy, input timeout -> hold.")
-    p.add_argument("--scenario", help="scenario file (YAML; anatomy for the virtual fixture)")
+    p.add_argument("--scenario", help="scenario file (YAML; anatomy for the virtual fixture) "
+                                      "or a shipped phantom's name (typical, narrow, deviated)")
     p.add_argument("--rig", default="sim", choices=["sim"], help="rig (simulated)")
     p.add_argument("--input", default="keyboard",
                    help="'keyboard' (terminal UI) or 'script:FILE' (JSON velocity segments)")
@@ -94,8 +95,9 @@ def run(args) -> int:
     scenario = None
     if args.scenario:
         from tacter_ctrl.anatomy import load_scenario
+        from tacter_ctrl.cli.cmd_plan import scenario_path
 
-        scenario = load_scenario(args.scenario)
+        scenario = load_scenario(scenario_path(args.scenario))
     robot = load_robot(args.robot)
     model = TactModel(robot)
     cfg = rig_config(robot)
