@@ -116,3 +116,33 @@ def test_dls_pulls_a_slack_tendon(env):
         step = ctl.track(a_ff, p_ref, np.zeros(3), 1.0 / 200)
     err = np.linalg.norm(kin.tip(step.command) - p_ref)
     assert err <= SLACK_TRACK_M, err
+
+
+def _dense(env, name, n_s):
+    """The paper trajectory resampled to ``n_s`` samples (a planner's plan is this dense)."""
+    model, cfg, kin, plans = env
+    tr = plans[name].trajectory
+    tg, _ = plan_axis_targets(tr, cfg)
+    idx = np.linspace(0, len(tr.t) - 1, n_s)
+    rows = np.array([np.interp(idx, np.arange(len(tr.t)), tg[:, c])
+                     for c in range(tg.shape[1])]).T
+    tips = np.array([np.interp(idx, np.arange(len(tr.t)), np.asarray(tr.tip_base)[:, c])
+                     for c in range(3)]).T
+    return RollScheduler(kin, cfg, np.linspace(0.0, tr.t[-1], n_s), rows, tips,
+                         max_delta=TipController(kin, cfg).max_delta)
+
+
+def test_dense_plans_turn_the_roll_like_sparse_ones(env):
+    """400 samples in 6 s: the stage turns < 1 grid step per sample, yet the schedule must
+    predict what the 30-sample plan predicts, and re-timed it must turn the plane (DP knots;
+    a per-sample DP could not move the roll at all and stayed at 1.3 mm)."""
+    dense, sparse = _dense(env, "OB-IF-R", 400), _sched(env, "OB-IF-R")
+    dense.plan(-0.005, BIAS, None)
+    sparse.plan(-0.005, BIAS, None)
+    e_d, e_s = np.max(dense.errors(BIAS)), np.max(sparse.errors(BIAS))
+    assert abs(e_d - e_s) <= 0.25e-3, (e_d, e_s)
+    dense.retime(-0.005, BIAS)
+    assert np.max(dense.errors(BIAS)) <= RETIME_PREDICTED_M
+    assert np.ptp(dense.roll) > math.radians(90)
+    rate = np.abs(np.diff(dense.roll)) / np.diff(dense.t)
+    assert np.all(rate <= dense.omega * (1 + 1e-9))

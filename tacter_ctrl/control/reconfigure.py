@@ -56,7 +56,8 @@ class RollSchedulerOptions:
     most this times the plan's; anchor_weight : m^2 per rad^2 of a free start roll away from
     the roll the stage is at (180 deg ~ (0.3 mm)^2: of two equal schedules, e.g. bent
     one way at phi or the other at phi + 180 deg, the nearer start wins and re-plans do
-    not flip between them).
+    not flip between them); knot_steps : the dynamic programme decides the roll at samples
+    at least this many grid steps of roll apart at the stage's speed (linear in between).
     """
 
     grid_step: float = math.radians(1.0)
@@ -75,6 +76,7 @@ class RollSchedulerOptions:
     max_slowdown: float = 3.0
     retime_iterations: int = 30
     anchor_weight: float = 1e-8
+    knot_steps: int = 2
 
 
 class RollScheduler:
@@ -270,21 +272,41 @@ class RollScheduler:
         d_plan = g[None, :] - self.targets[k0:, self.i_roll:self.i_roll + 1]
         d_plan = (d_plan + math.pi / 2) % math.pi - math.pi / 2
         cost += o.plan_weight * d_plan ** 2
-        n, G = cost.shape
+        # DP knots: samples at least ``knot_steps`` grid steps of roll apart at the stage's
+        # speed (a dense plan, e.g. 400 samples in 8 s, moves the roll < 1 grid step per
+        # sample: a per-sample DP could not turn it at all); every sample's cost goes to its
+        # nearest knot, and the rolls in between are linear in time (within the speed)
+        t = self.t[k0:]
+        knots = [0]
+        for k in range(1, len(t)):
+            if self.omega * (t[k] - t[knots[-1]]) >= o.knot_steps * o.grid_step:
+                knots.append(k)
+        if knots[-1] != len(t) - 1:
+            if len(knots) > 1:
+                knots[-1] = len(t) - 1           # the short tail joins the last knot
+            else:
+                knots.append(len(t) - 1)
+        kn = np.array(knots)
+        tk = t[kn]
+        owner = np.searchsorted(0.5 * (tk[1:] + tk[:-1]), t, side="right") if len(kn) > 1 \
+            else np.zeros(len(t), dtype=int)
+        kcost = np.zeros((len(kn), cost.shape[1]))
+        np.add.at(kcost, owner, cost)
+        n, G = kcost.shape
         back = np.zeros((n, G), dtype=np.int32)
         idx = np.arange(G)
         if roll_now is None:
-            acc = cost[0].copy()
+            acc = kcost[0].copy()
             if anchor is not None:
                 acc += o.anchor_weight * (g - anchor) ** 2
         else:
-            dt0 = max(self.t[k0] - t_now, 0.0)
+            dt0 = max(tk[0] - t_now, 0.0)
             ok = np.abs(g - roll_now) <= self.omega * dt0 + o.grid_step
             if not ok.any():
                 ok[np.argmin(np.abs(g - roll_now))] = True
-            acc = np.where(ok, cost[0] + o.rate_weight * (g - roll_now) ** 2, np.inf)
+            acc = np.where(ok, kcost[0] + o.rate_weight * (g - roll_now) ** 2, np.inf)
         for k in range(1, n):
-            w = int(math.floor(self.omega * (self.t[k0 + k] - self.t[k0 + k - 1]) / o.grid_step))
+            w = int(math.floor(self.omega * (tk[k] - tk[k - 1]) / o.grid_step + 1e-9))
             best = np.full(G, np.inf)
             arg = idx.copy()
             for d in range(-w, w + 1):
@@ -296,13 +318,13 @@ class RollScheduler:
                 best[better] = cand[better]
                 arg[better] = src[better]
             back[k] = arg
-            acc = best + cost[k]
+            acc = best + kcost[k]
         j = int(np.argmin(acc))
         path = np.zeros(n, dtype=int)
         for k in range(n - 1, -1, -1):
             path[k] = j
             j = back[k, j]
-        return g[path]
+        return np.interp(t, tk, g[path]) if n > 1 else np.full(len(t), g[path[0]])
 
     def retime(self, t_now: float, bias, roll_now: float | None = None,
                stamp: float | None = None, z_now: float | None = None,
@@ -341,11 +363,11 @@ class RollScheduler:
         span = max(t0[-1] - t0[0], 1e-9)
         self._last = t_now if stamp is None else stamp
         self.replans += 1
-        for _ in range(max(o.retime_iterations, 1)):
+        for it in range(max(o.retime_iterations, 1)):
             self.t = np.concatenate([[t0[0]], t0[0] + np.cumsum(dt)])
             self.roll[:] = self._dp(0, p, roll_now, t_now, anchor)
             e = self.errors(bias)
-            if _ == 0:
+            if it == 0:
                 self.plan_pace_error = float(np.max(e))
             bad = np.flatnonzero((e > o.retime_error) & (e > ideal + o.retime_slack))
             if bad.size == 0 or n < 2 or self.t[-1] - t0[0] >= o.max_slowdown * span - 1e-9:
@@ -355,7 +377,7 @@ class RollScheduler:
                 grow[max(k - o.retime_window, 0):min(k + o.retime_window, n - 1)] = True
             dt_new = np.where(grow, dt * o.retime_factor, dt)
             cap = o.max_slowdown * span
-            if t0[0] + dt_new.sum() - t0[0] > cap:     # the last stretch up to the cap only
+            if dt_new.sum() > cap:                    # the last stretch up to the cap only
                 extra = dt_new.sum() - dt.sum()
                 dt_new = dt + (dt_new - dt) * max(cap - dt.sum(), 0.0) / max(extra, 1e-12)
             dt = dt_new
