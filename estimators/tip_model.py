@@ -174,11 +174,10 @@ class TipKinematics:
         cmd[self._ti] = a[self._ta]
         s_now = np.asarray(s).ravel() + self.compliance * T
         taut = (T > 1e-9) | (cmd >= s_now - self.taut_tolerance)
-        use = np.ones(self.n_t, dtype=bool) if pull else taut
         n_t = self.n_t
         JT_q = np.zeros((n_t, self.n_q))        # dT/dq (non-tension inputs)
         JT_s = np.zeros((n_t, n_t))             # dT/d(carriage stroke), model tendon order
-        idx = np.flatnonzero(use)
+        idx = np.flatnonzero(taut)
         if idx.size:
             Cinv = np.linalg.inv(C[np.ix_(idx, idx)])
             JT_s[np.ix_(idx, idx)] = Cinv
@@ -200,6 +199,17 @@ class TipKinematics:
             JT[:, i] = JT_q[:, c]
             J[:, i] = jp[:, c]
         J += jp_T @ JT
+        if pull:
+            # a slack tendon's column: pulling it once taut, with the taut ones (the other
+            # columns stay those of the actual taut set)
+            for i, k in self.tendon_axes:
+                if taut[k]:
+                    continue
+                sub = np.flatnonzero(taut | (np.arange(n_t) == k))
+                col = np.zeros(n_t)
+                col[sub] = np.linalg.inv(C[np.ix_(sub, sub)])[:, list(sub).index(k)]
+                JT[:, i] = col
+                J[:, i] = jp_T @ col
         return KinematicsEval(np.asarray(p).ravel(), np.asarray(R), T, taut, J, JT, q)
 
     def tip(self, a) -> np.ndarray:

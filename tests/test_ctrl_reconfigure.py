@@ -146,3 +146,25 @@ def test_dense_plans_turn_the_roll_like_sparse_ones(env):
     assert np.ptp(dense.roll) > math.radians(90)
     rate = np.abs(np.diff(dense.roll)) / np.diff(dense.t)
     assert np.all(rate <= dense.omega * (1 + 1e-9))
+
+
+def test_pulling_column_of_a_slack_tendon_is_its_taut_column(env):
+    """One-sided Jacobian: the column of a slack tendon (``pull``) equals its column once the
+    slack is taken up (same tensions, so the same model point); the other columns are those
+    of the actual taut set."""
+    model, cfg, kin, _ = env
+    T = np.zeros(kin.n_t)
+    T[list(kin.robot.tendon_names).index("inner_left")] = 1.0
+    a_taut = kin.axis_positions(T, {"inner": 20e-3})       # inner_right exactly at taut
+    i_r = cfg.axis_index("inner_right")
+    a_slack = a_taut.copy()
+    a_slack[i_r] -= 0.2e-3
+    ev_s = kin.evaluate(a_slack, pull=True)
+    ev_0 = kin.evaluate(a_slack)
+    ev_t = kin.evaluate(a_taut)
+    k_r = list(kin.robot.tendon_names).index("inner_right")
+    assert not ev_s.taut[k_r] and ev_t.taut[k_r]
+    np.testing.assert_allclose(ev_0.J[:, i_r], 0.0, atol=1e-15)
+    np.testing.assert_allclose(ev_s.J[:, i_r], ev_t.J[:, i_r], rtol=1e-9, atol=1e-12)
+    others = [i for i in range(kin.n_axes) if i != i_r]
+    np.testing.assert_allclose(ev_s.J[:, others], ev_0.J[:, others], rtol=1e-12, atol=1e-15)

@@ -310,6 +310,7 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
     wall0 = time.perf_counter()
     from hardware.errors import RigFault, SafetyViolation
 
+    planned = np.asarray(tr.tip_base, dtype=float)      # (n, 3) m, base frame
     t_run = t_plan
     tick_t: list = []
     tick_err: list = []
@@ -329,12 +330,11 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
         rig.wait(0.2)
         sched = None
         hold = 0.0
-
         if loop is not None:
             # start hold: closed loop at the first sample (not scored) -- the estimator
             # converges, the outer loop picks the start roll, the rig rolls there and settles
             loop.start(targets[0])
-            tip_ref = np.asarray(tr.tip_base, dtype=float)
+            tip_ref = planned
             if opts.reconfigure and "base_roll" in loop.kin.base_axes:
                 from tacter_ctrl.control.reconfigure import RollScheduler
 
@@ -362,7 +362,7 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                         if committed is None:
                             replan(-dtc, b_f, None, stamp=th,
                                    z_now=sched.axial_of(targets[0]),
-                                   anchor=float(rig.read().positions[ir]))
+                                   anchor=roll0)
                             committed = float(sched.roll[0])
                         else:
                             replan(-opts.hold_roll_window / max(sched.omega, 1e-9), b_f,
@@ -408,14 +408,13 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
         t_end = t_run[-1] + opts.settle_time
         next_progress = 0.0
         dense = hasattr(rig, "true_tip_pose")
-        planned_base = np.asarray(tr.tip_base, dtype=float)
         while True:
             t = rig.now() - start
             if dense and t_run[0] <= t <= t_run[-1] + 1e-9:
                 tick_t.append(t)
                 tick_err.append(float(np.linalg.norm(
                     np.asarray(rig.true_tip_pose()[0], float)
-                    - _interp_rows(t_run, planned_base, t))))
+                    - _interp_rows(t_run, planned, t))))
             while k_next < n and t_run[k_next] <= t + 1e-9:
                 actual[k_next] = _tip_now(rig, tracker, last_em)
                 if loop is not None:
@@ -471,7 +470,6 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
                 pass
     if progress is not None:
         progress(1.0)
-    planned = np.asarray(tr.tip_base, dtype=float)
     err = np.linalg.norm(actual - planned, axis=1)
     ok = np.isfinite(err)
     wall = time.perf_counter() - wall0
