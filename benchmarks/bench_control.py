@@ -79,6 +79,7 @@ def main() -> None:
         wall = time.perf_counter() - t0
     print(f"closed loop, estimator + controller only: {n / t_loop:.0f} Hz "
           f"(target >= 200 Hz)")
+    _anatomy_loop(robot, model, cfg, a, z, start)
     from tacter_ctrl.control.executor import plan_axis_targets
     from tacter_ctrl.control.reconfigure import RollScheduler
     from tacter_ctrl.control.trajectories import paper_configurations
@@ -113,6 +114,46 @@ def main() -> None:
                   f"{(1 / per_tick) / (n / t_loop):.2f}")
     print(f"closed loop including the simulated rig (5 x 1 ms steps per tick): "
           f"{n / wall:.0f} ticks/s")
+
+
+def _anatomy_loop(robot, model, cfg, a, z, start, n: int = 300) -> None:
+    """Closed loop in the typical phantom, straight robot 0.4-0.7 mm from a margin (the virtual
+    fixture evaluates the body clearance twice a tick): the combined slack grid against the
+    per-structure exact field (the baseline, what the fixture used before)."""
+    from estimators.tip_model import TipKinematics
+    from hardware.sim_rig import SimulatedRig
+    from hardware.sim_tracker import SimulatedTracker
+    from tacter_ctrl.anatomy import load_scenario, shipped_scenario
+    from tacter_ctrl.control.controller import TipController
+    from tacter_ctrl.control.loop import ClosedLoop, clearance_function
+
+    kin = TipKinematics.from_rig_config(model, cfg)
+    fast = clearance_function(kin, load_scenario(shipped_scenario("typical")))
+
+    def exact(a, bias=None):
+        return fast.field.body_clearance(*fast.body(a, bias)).binding.slack
+
+    exact.accepts_bias = True
+    rates = {}
+    for name, fn in (("slack grid", fast), ("exact field (baseline)", exact)):
+        with SimulatedRig(robot, cfg, seed=0, initial_positions=start) as rig, \
+                SimulatedTracker(rig, seed=1) as tr:
+            loop = ClosedLoop(rig, model, tr, controller=TipController(kin, cfg,
+                                                                      clearance=fn))
+            loop.start(a)
+            t_loop = 0.0
+            for k in range(n):
+                s = time.perf_counter()
+                # a reference 0.3 mm sideways keeps the controller stepping
+                cmd = loop.step(a, z + np.array([0.3e-3 * np.sin(k / 20), 0.0, 0.0]))
+                t_loop += time.perf_counter() - s
+                rig.command(positions=dict(zip(cfg.axis_names, cmd, strict=True)))
+                rig.wait(0.005)
+        rates[name] = n / t_loop
+        print(f"closed loop in anatomy (fixture {name}; slack "
+              f"{loop.controller.last.clearance * 1e3:.2f} mm): {rates[name]:.0f} Hz")
+    print(f"anatomy loop rate ratio slack grid / exact field: "
+          f"{rates['slack grid'] / rates['exact field (baseline)']:.2f}x (target >= 200 Hz)")
 
 
 if __name__ == "__main__":

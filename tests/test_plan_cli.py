@@ -51,3 +51,25 @@ def test_demo_end_to_end(tmp_path, capsys, fast):
     rep = json.loads((out / "report.json").read_text())
     assert rep["plan"]["success"]
     assert "final_error_mm" in rep["execution"]
+
+
+def test_plan_then_execute_closed_loop_cli(tmp_path, capsys):
+    """``tacter plan`` then ``tacter execute plan.json --closed-loop``: the JSON report's
+    contract, the closed-loop targets, and the plan's anatomy in the loop (virtual fixture:
+    the controller's clearance is finite)."""
+    from tests.tolerances_ctrl import CLOSED_LOOP_MAX_M, CLOSED_LOOP_MEAN_M
+
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--scenario", "narrow", "--target", "sphenoid_ostium", "-o",
+                 str(out), "--seed", "3"]) == 0
+    capsys.readouterr()
+    assert main(["execute", str(out), "--closed-loop", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    for key in ("final_error_mm", "mean_error_mm", "max_error_mm", "max_tick_error_mm",
+                "slowdown", "duration_s", "closed_loop", "completed", "notes"):
+        assert key in rep, key
+    assert rep["closed_loop"] and rep["completed"]
+    assert rep["mean_error_mm"] <= CLOSED_LOOP_MEAN_M * 1e3, rep
+    assert rep["max_error_mm"] <= CLOSED_LOOP_MAX_M * 1e3, rep
+    assert not any("could not be loaded" in n for n in rep["notes"])
+    assert any("start hold" in n for n in rep["notes"])

@@ -26,3 +26,10 @@ RETIME_PREDICTED_M = 0.6e-3
 #: tip motion, m); measured 0 after 1.75 s (the straight robot's singular damping slows the
 #: first second)
 SLACK_TRACK_M = 0.05e-3
+#: controller clearance from the combined 0.5 mm slack grid vs the exact field, where the
+#: fixture acts (slack -1..4 mm): trilinear resampling of a min/max of distance fields is
+#: off most at their kinks; measured up to 0.23 mm over 600 random configurations
+FIXTURE_VS_EXACT_M = 0.3e-3
+#: one clearance call (backbone + lookup): measured 0.4 ms; the per-structure version took
+#: 2.5 ms and pulled the loop below 200 Hz near margins. 5 ms leaves room for a loaded CI box
+FIXTURE_CALL_S = 5e-3

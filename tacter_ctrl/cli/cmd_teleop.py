@@ -65,9 +65,12 @@ def status_lines(st, width: int = 100) -> list[str]:
     if st.tip_true is not None:
         lines.append(f"tip (true) mm {mm(st.tip_true)}")
     lines.append(f"setpoint   mm {mm(st.desired)}   tracking error {st.error * 1e3:6.2f} mm")
-    c = st.clearance
-    lines.append(f"clearance to the nearest critical structure: "
-                 f"{'n/a (no anatomy)' if not math.isfinite(c) else f'{c * 1e3:6.2f} mm'}"
+    c, k = st.clearance, st.critical
+    crit = (f"{k * 1e3:6.2f} mm ({st.critical_structure})" if math.isfinite(k) else
+            "n/a (no anatomy)")
+    lines.append(f"clearance to the nearest critical structure: {crit}")
+    lines.append(f"margin slack, any structure: "
+                 f"{'n/a' if not math.isfinite(c) else f'{c * 1e3:6.2f} mm'}"
                  f"   limit: {st.reason} (scale {st.scale:4.2f})")
     lines.append("axes  " + "  ".join(f"{x * 1e3:7.3f}" for x in st.positions)
                  + "   (mm; roll in mrad)")
@@ -150,10 +153,11 @@ def _headless(session, duration) -> None:
     def show(st):
         if st.t >= nxt[0]:
             nxt[0] = st.t + 0.5
-            c = st.clearance
+            c, k = st.clearance, st.critical
             print(f"t {st.t:6.2f} s tip {np.round(st.tip * 1e3, 2).tolist()} mm "
-                  f"err {st.error * 1e3:.2f} mm clear "
-                  f"{c * 1e3 if math.isfinite(c) else float('nan'):.2f} mm "
+                  f"err {st.error * 1e3:.2f} mm slack "
+                  f"{c * 1e3 if math.isfinite(c) else float('nan'):.2f} mm critical "
+                  f"{k * 1e3 if math.isfinite(k) else float('nan'):.2f} mm "
                   f"{'HOLD' if st.holding else 'move'} {st.reason}", flush=True)
 
     session.run(duration=duration, on_tick=show)

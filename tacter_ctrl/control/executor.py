@@ -223,14 +223,19 @@ def _interp_rows(t_plan: np.ndarray, rows: np.ndarray, t: float) -> np.ndarray:
     return (1 - w) * rows[k] + w * rows[k + 1]
 
 
-def _anatomy_transform(plan, scenario):
-    """(R (3,3), p (3,)) base frame at insertion 0 -> anatomy frame, or None."""
+def _plan_scenario(plan, scenario):
+    """The scenario to run in: the one given, else the plan's (loaded), else None."""
     if scenario is None and getattr(plan, "scenario", None):
         try:
             from tacter_ctrl.anatomy import load_scenario
             scenario = load_scenario(plan.scenario)
         except Exception:          # noqa: BLE001 - a report falls back to the base frame
             scenario = None
+    return scenario
+
+
+def _anatomy_transform(scenario):
+    """(R (3,3), p (3,)) base frame at insertion 0 -> anatomy frame, or None."""
     if scenario is None:
         return None
     pose = scenario.entry.base_pose(0.0, 0.0)
@@ -252,7 +257,8 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
     tracker : connected Tracker or None.
     closed_loop : True / False, or None: closed when a tracker is given.
     scenario : Scenario or None (default: loaded from ``plan.scenario`` when it exists);
-        reports tips in its anatomy frame and gives the controller its clearance field.
+        reports tips in its anatomy frame and gives the controller its clearance field
+        (the virtual fixture), so ``tacter execute plan.json`` keeps the anatomy too.
     progress : callable(fraction 0..1) or None, called about ten times a second of rig time.
     options : ExecutionOptions. controller, estimator : ready objects to use instead of the
         defaults (closed loop).
@@ -281,7 +287,11 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
     if lead is None:
         lead = 1.0 / cfg.drive_train.position_gain + cfg.drive_train.time_constant
     names = cfg.axis_names
-    xf = _anatomy_transform(plan, scenario)
+    scenario = _plan_scenario(plan, scenario)
+    xf = _anatomy_transform(scenario)
+    if scenario is None and getattr(plan, "scenario", None):
+        notes.append(f"the plan's scenario {plan.scenario!r} could not be loaded: tips are "
+                     "reported in the base frame and the controller has no anatomy fixture")
 
     loop = None
     if closed_loop:

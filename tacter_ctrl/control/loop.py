@@ -18,39 +18,72 @@ from estimators.kalman import make_estimator
 from estimators.tip_model import TipKinematics
 from tacter_ctrl.control.controller import ControllerOptions, TipController
 
-__all__ = ["ClosedLoop", "clearance_function"]
+__all__ = ["AnatomyClearance", "ClosedLoop", "clearance_function"]
 
 
-def clearance_function(kin, scenario, field=None, every: int = 1):
-    """callable(a, bias=None) -> smallest margin slack (m) of the robot body over the
-    constraint roles; with ``bias`` (3,) m the body is the estimated true one (the model's
-    shifted by the tip bias times the fraction of arc length).
+class AnatomyClearance:
+    """Margin slack of the robot body in a scenario: the controller's virtual fixture
+    (``clearance(a, bias=None) -> m``, fast) and the per-role view of the teleop UI
+    (:meth:`roles`, exact).
 
-    Backbone nodes from the closed form, mapped to the anatomy frame by the scenario's entry;
-    node radii: the outer tube's over the outer robot's length, the inner tube's beyond.
+    The body: backbone nodes of the closed form at axis positions ``a`` (n_axes,), mapped to
+    the anatomy frame by the scenario's entry; with ``bias`` (3,) m it is the estimated true
+    body (the model's, shifted by the tip bias times the fraction of arc length); node
+    radii: the outer tube's over the outer robot's length, the inner tube's beyond.
+
+    ``__call__`` looks the nodes up in the combined :class:`SlackGrid` (one trilinear lookup
+    per node, ~0.1 mm resampling error: the fixture only scales steps by it); nodes outside
+    the grid's region fall back to the exact field. It used to query every structure's grid
+    per node, ~2.5 ms a call, twice a tick near a margin: the loop fell below 200 Hz there.
     """
-    from tacter_ctrl.anatomy import ClearanceField
 
-    fld = field if field is not None else ClearanceField.build(scenario)
-    pose = scenario.entry.base_pose(0.0, 0.0)
-    R, p0 = pose[:3, :3], pose[:3, 3]
-    tubes = kin.robot.tubes
-    r_out = float(getattr(tubes[0].section, "outer_radius", 2e-3))
-    r_in = float(getattr(tubes[-1].section, "outer_radius", r_out))
-    l_out = float(tubes[0].length)
+    accepts_bias = True
 
-    def clearance(a, bias=None):
-        P = kin.backbone(np.asarray(a, dtype=float))
+    def __init__(self, kin, scenario, field=None, spacing: float | None = None):
+        from tacter_ctrl.anatomy import ClearanceField
+        from tacter_ctrl.anatomy.slack_grid import SLACK_SPACING, SlackGrid
+
+        self.kin = kin
+        self.field = field if field is not None else ClearanceField.build(scenario)
+        self.grid = SlackGrid(self.field, SLACK_SPACING if spacing is None else spacing)
+        pose = scenario.entry.base_pose(0.0, 0.0)
+        self.R, self.p0 = pose[:3, :3], pose[:3, 3]
+        tubes = kin.robot.tubes
+        self.r_out = float(getattr(tubes[0].section, "outer_radius", 2e-3))
+        self.r_in = float(getattr(tubes[-1].section, "outer_radius", self.r_out))
+        self.l_out = float(tubes[0].length)
+
+    def body(self, a, bias=None) -> tuple[np.ndarray, np.ndarray]:
+        """(nodes (n, 3) m in the anatomy frame, radii (n,) m) of the (estimated true) body."""
+        P = self.kin.backbone(np.asarray(a, dtype=float))
         s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
         if bias is not None:
-            # the estimated true body: the model-error tip offset, growing along the body
             P = P + np.outer(s / max(s[-1], 1e-9), np.asarray(bias, dtype=float))
-        radii = np.where(s <= l_out + 1e-9, r_out, r_in)
-        body = fld.body_clearance(P @ R.T + p0, radii)
-        return float(body.binding.slack)
+        radii = np.where(s <= self.l_out + 1e-9, self.r_out, self.r_in)
+        return P @ self.R.T + self.p0, radii
 
-    clearance.accepts_bias = True
-    return clearance
+    def __call__(self, a, bias=None) -> float:
+        """Smallest margin slack (m) of the body over every constraint role."""
+        pts, radii = self.body(a, bias)
+        inside = self.grid.contains(pts)
+        slack = np.empty(len(pts))
+        slack[inside] = self.grid(pts[inside]) - radii[inside]
+        if not inside.all():
+            out = ~inside
+            body = self.field.body_clearance(pts[out], radii[out])
+            slack[out] = body.binding.slack
+        return float(np.min(slack))
+
+    def roles(self, a, bias=None) -> dict:
+        """role -> (margin slack m, structure name) of the body, from the exact field."""
+        pts, radii = self.body(a, bias)
+        body = self.field.body_clearance(pts, radii)
+        return {r: (c.slack, c.slack_structure) for r, c in body.roles.items()}
+
+
+def clearance_function(kin, scenario, field=None) -> AnatomyClearance:
+    """The body's margin slack in ``scenario`` as a callable (:class:`AnatomyClearance`)."""
+    return AnatomyClearance(kin, scenario, field)
 
 
 class ClosedLoop:

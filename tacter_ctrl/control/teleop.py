@@ -188,7 +188,8 @@ class TeleopOptions:
     """Teleop settings (SI). control_rate : Hz; input_timeout : s without a command -> hold;
     max_speed : m/s cap on the commanded tip speed; position_gain : 1/s on ``p_des - p_est``;
     max_lead : m ``p_des`` may run ahead of the estimated tip; target_tolerance : m, a target
-    counts as reached within it."""
+    counts as reached within it; ui_clearance_period : s between the UI's exact critical
+    clearance evaluations."""
 
     control_rate: float = 200.0
     input_timeout: float = 0.3
@@ -196,13 +197,16 @@ class TeleopOptions:
     position_gain: float = 4.0
     max_lead: float = 1.0e-3
     target_tolerance: float = 0.3e-3
+    ui_clearance_period: float = 0.2
 
 
 @dataclass(frozen=True)
 class TeleopStatus:
     """What the UI shows (SI). t : s; tip : (3,) m estimated tip (base frame); tip_true :
     (3,) m or None (simulated rig); desired : (3,) m; error : m |desired - estimated|;
-    clearance : m to the nearest critical structure's margin (inf without anatomy);
+    clearance : m, the body's smallest margin slack over every structure (the fixture's; inf
+    without anatomy); critical, critical_structure : m, the margin slack to the nearest
+    critical structure and its name (exact field, refreshed at ``ui_clearance_period``);
     positions, tensions : (n_axes,), (n_sensors,); holding : input timed out; frame : str;
     reason : controller limit ("ok", "clearance", "speed", "tension", "singular");
     scale : controller step scale; faults : tuple of str; target : (3,) m or None."""
@@ -221,6 +225,8 @@ class TeleopStatus:
     scale: float
     faults: tuple = field(default_factory=tuple)
     target: np.ndarray | None = None
+    critical: float = math.inf
+    critical_structure: str = ""
 
 
 class TeleopSession:
@@ -260,6 +266,8 @@ class TeleopSession:
         self.dt = 1.0 / self.o.control_rate
         self.names = rig.cfg.axis_names
         self.frame = "base"
+        self._crit_next = -math.inf
+        self._crit: tuple[float, str] = (math.inf, "")
         self.last_input = -math.inf
         self.v_cmd = np.zeros(3)
         self.p_des = None
@@ -434,6 +442,7 @@ class TeleopSession:
         if hasattr(self.rig, "true_tip_pose"):
             true = np.asarray(self.rig.true_tip_pose()[0], dtype=float)
         des = self.setpoint
+        crit, crit_name = self._critical()
         self.status = TeleopStatus(
             t=self.rig.now(), tip=tip, tip_true=true, desired=des,
             error=float(np.linalg.norm(des - tip)),
@@ -441,7 +450,21 @@ class TeleopSession:
             positions=f.positions.copy(), tensions=np.asarray(f.tensions, dtype=float).copy(),
             holding=holding, frame=self.frame, reason=st.reason if st else "ok",
             scale=st.scale if st else 1.0, faults=tuple(self.faults[-5:]),
-            target=None if self.target is None else self.target.copy())
+            target=None if self.target is None else self.target.copy(),
+            critical=crit, critical_structure=crit_name)
+
+    def _critical(self) -> tuple[float, str]:
+        """(margin slack m, name) to the nearest critical structure, every
+        ``ui_clearance_period`` s of rig time (exact field; inf, "" without anatomy)."""
+        roles = getattr(self.loop.controller.clearance, "roles", None)
+        if roles is None:
+            return math.inf, ""
+        now = self.rig.now()
+        if now >= self._crit_next:
+            self._crit_next = now + self.o.ui_clearance_period
+            r = roles(self.loop.command, self.loop.estimator.bias).get("critical")
+            self._crit = (math.inf, "") if r is None else (float(r[0]), str(r[1]))
+        return self._crit
 
     def run(self, duration: float | None = None, on_tick=None) -> TeleopStatus | None:
         """Tick until quit, a fault or ``duration`` s of rig time; ``on_tick(status)``."""

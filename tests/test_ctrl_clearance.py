@@ -1,0 +1,60 @@
+"""The controller's anatomy clearance (virtual fixture): the combined slack grid against the
+exact per-structure field, and its speed (it runs up to twice per control tick)."""
+
+import time
+
+import numpy as np
+import pytest
+
+from estimators.tip_model import TipKinematics
+from hardware.rig_config import rig_config
+from tacter_ctrl.control.loop import clearance_function
+from tests.tolerances_ctrl import FIXTURE_CALL_S, FIXTURE_VS_EXACT_M
+
+
+@pytest.fixture(scope="module")
+def env():
+    from tacter_ctrl.anatomy import load_scenario, shipped_scenario
+    from tacter_ctrl.model import TactModel
+    from tacter_ctrl.robot_file import load_robot
+
+    robot = load_robot(None)
+    kin = TipKinematics.from_rig_config(TactModel(robot), rig_config(robot))
+    return kin, clearance_function(kin, load_scenario(shipped_scenario("narrow")))
+
+
+def _configs(kin, n, seed=0):
+    rng = np.random.default_rng(seed)
+    for _ in range(n):
+        T = np.zeros(kin.n_t)
+        T[0] = rng.uniform(0, 3)
+        T[1 + int(rng.random() < 0.5)] = rng.uniform(0, 3)
+        yield kin.axis_positions(T, {"inner": rng.uniform(0, 30e-3)},
+                                 base_insertion=rng.uniform(0, 40e-3),
+                                 base_roll=rng.uniform(-np.pi, np.pi))
+
+
+def test_fast_clearance_matches_the_exact_field(env):
+    kin, clear = env
+    near = 0
+    bias = np.array([0.3e-3, -0.2e-3, 0.1e-3])
+    for a in _configs(kin, 150):
+        pts, r = clear.body(a, bias)
+        exact = clear.field.body_clearance(pts, r).binding.slack
+        fast = clear(a, bias)
+        if -1e-3 < exact < 4e-3:                     # where the fixture acts
+            near += 1
+            assert abs(fast - exact) <= FIXTURE_VS_EXACT_M, (fast, exact)
+        roles = clear.roles(a, bias)
+        assert min(v[0] for v in roles.values()) == pytest.approx(exact, abs=1e-12)
+    assert near >= 30
+
+
+def test_fast_clearance_is_fast(env):
+    kin, clear = env
+    a = next(_configs(kin, 1, seed=3))
+    clear(a)
+    t = time.perf_counter()
+    for _ in range(50):
+        clear(a)
+    assert (time.perf_counter() - t) / 50 <= FIXTURE_CALL_S
