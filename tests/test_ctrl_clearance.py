@@ -47,6 +47,7 @@ def test_fast_clearance_matches_the_exact_field(env):
             assert abs(fast - exact) <= FIXTURE_VS_EXACT_M, (fast, exact)
         roles = clear.roles(a, bias)
         assert min(v[0] for v in roles.values()) == pytest.approx(exact, abs=1e-12)
+        assert all(isinstance(v[2], bool) for v in roles.values())
     assert near >= 30
 
 

@@ -66,8 +66,9 @@ def status_lines(st, width: int = 100) -> list[str]:
         lines.append(f"tip (true) mm {mm(st.tip_true)}")
     lines.append(f"setpoint   mm {mm(st.desired)}   tracking error {st.error * 1e3:6.2f} mm")
     c, k = st.clearance, st.critical
-    crit = (f"{k * 1e3:6.2f} mm ({st.critical_structure})" if math.isfinite(k) else
-            "n/a (no anatomy)")
+    far = "band" in st.critical_structure
+    crit = (f"{'>' if far else ' '}{k * 1e3:6.2f} mm ({st.critical_structure})"
+            if math.isfinite(k) else "n/a (no anatomy)")
     lines.append(f"clearance to the nearest critical structure: {crit}")
     lines.append(f"margin slack, any structure: "
                  f"{'n/a' if not math.isfinite(c) else f'{c * 1e3:6.2f} mm'}"

@@ -75,10 +75,17 @@ class AnatomyClearance:
         return float(np.min(slack))
 
     def roles(self, a, bias=None) -> dict:
-        """role -> (margin slack m, structure name) of the body, from the exact field."""
+        """role -> (margin slack m, structure name, beyond) of the body, from the exact field;
+        ``beyond``: the field saturates there (the structure is farther than its distance
+        band), so the slack is a lower bound."""
         pts, radii = self.body(a, bias)
         body = self.field.body_clearance(pts, radii)
-        return {r: (c.slack, c.slack_structure) for r, c in body.roles.items()}
+        out = {}
+        for r, c in body.roles.items():
+            margin = self.field.scenario.structure(c.slack_structure).margin
+            sat = self.field.band - float(radii[c.slack_point]) - margin
+            out[r] = (c.slack, c.slack_structure, r != "free_space" and c.slack >= sat - 1e-9)
+        return out
 
 
 def clearance_function(kin, scenario, field=None) -> AnatomyClearance:

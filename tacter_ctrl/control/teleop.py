@@ -206,7 +206,8 @@ class TeleopStatus:
     (3,) m or None (simulated rig); desired : (3,) m; error : m |desired - estimated|;
     clearance : m, the body's smallest margin slack over every structure (the fixture's; inf
     without anatomy); critical, critical_structure : m, the margin slack to the nearest
-    critical structure and its name (exact field, refreshed at ``ui_clearance_period``);
+    critical structure and its name (exact field, refreshed at ``ui_clearance_period``; the
+    name says "farther than the field's band" where the slack is only a lower bound);
     positions, tensions : (n_axes,), (n_sensors,); holding : input timed out; frame : str;
     reason : controller limit ("ok", "clearance", "speed", "tension", "singular");
     scale : controller step scale; faults : tuple of str; target : (3,) m or None."""
@@ -463,7 +464,8 @@ class TeleopSession:
         if now >= self._crit_next:
             self._crit_next = now + self.o.ui_clearance_period
             r = roles(self.loop.command, self.loop.estimator.bias).get("critical")
-            self._crit = (math.inf, "") if r is None else (float(r[0]), str(r[1]))
+            self._crit = (math.inf, "") if r is None else (
+                float(r[0]), f"{r[1]}, farther than the field's band" if r[2] else str(r[1]))
         return self._crit
 
     def run(self, duration: float | None = None, on_tick=None) -> TeleopStatus | None:
