@@ -17,7 +17,6 @@ is done once before timing and reported apart.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
@@ -30,6 +29,7 @@ from scipy.optimize import least_squares  # noqa: E402
 
 from tacter_ctrl.ik import IKProblem, IKSolver  # noqa: E402
 from tacter_ctrl.ik.problem import resolve  # noqa: E402
+from tacter_ctrl.ik.workspace import random_configurations  # noqa: E402
 from tacter_ctrl.model import TactModel  # noqa: E402
 from tacter_ctrl.robot_file import load_robot  # noqa: E402
 
@@ -37,19 +37,7 @@ TOL = 1e-6  # m
 
 
 def targets(model, n, seed):
-    rng = np.random.default_rng(seed)
-    robot = model.robot
-    max_stroke = np.array([td.max_stroke for td in robot.tendons])
-    out = []
-    while len(out) < n:
-        side = "inner_left" if rng.random() < 0.5 else "inner_right"
-        act = model.actuation(tensions={"outer": rng.uniform(0, 7.7), side: rng.uniform(0, 7.7)},
-                              translations={"inner": rng.uniform(0, 0.03)},
-                              base_roll=rng.uniform(-math.pi, math.pi))
-        fk = model.solve(act, nodes=False)
-        if np.all(fk.tendon_strokes <= max_stroke):
-            out.append(fk.tip_position)
-    return out
+    return [fk.tip_position for _, fk in random_configurations(model, n, seed)]
 
 
 def baseline(model, solver, target):

@@ -118,6 +118,19 @@ class _Core(TipEstimator):
         return cls(kin, cfg.axis_max_speed, sensors, options)
 
     # -- setup ---------------------------------------------------------------------------
+    def _start(self, f, x, P, t: float) -> None:
+        """Install filter ``f`` (filterpy) at state ``x`` / covariance ``P`` and time ``t`` s;
+        forget the linearisation and the axis history (one reset for EKF and UKF)."""
+        f.x = x
+        f.P = P
+        self.f = f
+        self.t = float(t)
+        self._last_em = float(t)
+        self._eval = None
+        self._hist_t.clear()
+        self._hist_a.clear()
+        self._remember()
+
     def _initial(self, positions):
         a = self._vec(positions, self.na, "positions")
         x = np.zeros(self.n)
@@ -279,16 +292,7 @@ class EKFTipEstimator(_Core):
 
     def reset(self, t: float, positions) -> None:
         x, P = self._initial(positions)
-        f = ExtendedKalmanFilter(dim_x=self.n, dim_z=3)
-        f.x = x
-        f.P = P
-        self.f = f
-        self.t = float(t)
-        self._last_em = float(t)
-        self._eval = None
-        self._hist_t.clear()
-        self._hist_a.clear()
-        self._remember()
+        self._start(ExtendedKalmanFilter(dim_x=self.n, dim_z=3), x, P, t)
 
     @property
     def x(self):
@@ -392,16 +396,8 @@ class UKFTipEstimator(EKFTipEstimator):
         pts = MerweScaledSigmaPoints(n=self.n, alpha=1e-3, beta=2.0, kappa=0.0)
         f = UnscentedKalmanFilter(dim_x=self.n, dim_z=3, dt=1e-3, fx=self._ufx,
                                   hx=lambda x: x[:3], points=pts)
-        f.x = x
-        f.P = P
-        self.f = f
-        self.t = float(t)
-        self._last_em = float(t)
-        self._eval = None
         self._ucmd = None
-        self._hist_t.clear()
-        self._hist_a.clear()
-        self._remember()
+        self._start(f, x, P, t)
 
     def _ufx(self, x, dt):
         return self._fx(x, dt, self._ucmd)

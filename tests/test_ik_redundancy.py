@@ -7,6 +7,7 @@ import pytest
 from tolerances_ik import REDUNDANCY_COST_ABS, ROUND_TRIP_M
 
 from tacter_ctrl.ik import IKProblem, IKSolver
+from tacter_ctrl.ik.workspace import random_configurations
 from tacter_ctrl.model import TactModel
 from tacter_ctrl.robot_file import load_robot
 
@@ -19,18 +20,7 @@ def setup():
 
 
 def configs(model, seed, n):
-    rng = np.random.default_rng(seed)
-    max_stroke = np.array([td.max_stroke for td in model.robot.tendons])
-    out = []
-    while len(out) < n:
-        side = "inner_left" if rng.random() < 0.5 else "inner_right"
-        act = model.actuation(tensions={"outer": rng.uniform(0, 7.7), side: rng.uniform(0, 7.7)},
-                              translations={"inner": rng.uniform(0, 0.03)},
-                              base_roll=rng.uniform(-math.pi, math.pi))
-        fk = model.solve(act, nodes=False)
-        if np.all(fk.tendon_strokes <= max_stroke):
-            out.append((act, fk))
-    return out
+    return random_configurations(model, n, seed)
 
 
 def test_cost_not_above_generating_configuration(setup):

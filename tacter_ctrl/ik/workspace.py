@@ -102,6 +102,28 @@ def sample_workspace(model: TactModel, n: int = 20000, rolls: int = 0, seed: int
     return WorkspaceSamples(pts[ok], vals[ok], names)
 
 
+def random_configurations(model: TactModel, n: int, seed: int, max_tension: float = 7.7,
+                          max_translation: float = 0.03) -> list:
+    """``n`` seeded random unloaded configurations within the stroke limits, as
+    ``(actuation, FKResult)`` pairs: outer tension and one inner tendon (left or right) each
+    uniform in [0, ``max_tension``] N, inner translation uniform in [0, ``max_translation``] m,
+    base roll uniform in [-pi, pi]. Samples past a tendon's ``max_stroke`` are redrawn
+    (reachable IK targets for tests and benchmarks)."""
+    rng = np.random.default_rng(seed)
+    max_stroke = np.array([td.max_stroke for td in model.robot.tendons])
+    out = []
+    while len(out) < n:
+        side = "inner_left" if rng.random() < 0.5 else "inner_right"
+        act = model.actuation(tensions={"outer": rng.uniform(0, max_tension),
+                                        side: rng.uniform(0, max_tension)},
+                              translations={"inner": rng.uniform(0, max_translation)},
+                              base_roll=rng.uniform(-math.pi, math.pi))
+        fk = model.solve(act, nodes=False)
+        if np.all(fk.tendon_strokes <= max_stroke):
+            out.append((act, fk))
+    return out
+
+
 def in_plane_sweep(model: TactModel, steps: int = 40) -> dict[str, np.ndarray]:
     """The paper's Fig. 6(e) sequence in the bending plane (roll 0), as tip paths (m).
 
