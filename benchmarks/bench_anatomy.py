@@ -1,4 +1,5 @@
-"""Anatomy clearance benchmark: grid vs exact (trimesh) query throughput, grid build times.
+"""Anatomy clearance benchmark: grid vs exact (trimesh) query throughput, grid build times,
+and the exact distance's sign: pseudonormal (used on watertight meshes) vs winding number.
 
 Run: ``python benchmarks/bench_anatomy.py [scenario]`` (default ``typical``). Builds grids
 into a temporary cache (cold build), then prints medians of repeated queries.
@@ -51,6 +52,7 @@ def main(name: str = "typical") -> None:
         print(f"  grid   {grid_rate:12.3e} points/s (median of 5, 1e6 points)")
         print(f"  exact  {exact_rate:12.3e} points/s (median of 3, 2e4 points, trimesh)")
         print(f"  ratio  {grid_rate / exact_rate:12.1f}x")
+        sign_types(sc)
         e = sc.entry
         body = e.point + np.linspace(-25e-3, 70e-3, 100)[:, None] * e.direction
         nb = 200
@@ -59,6 +61,25 @@ def main(name: str = "typical") -> None:
                                  len(bodies), 5)
         print(f"body clearance, all {len(sc.structures)} structures, 3 roles: "
               f"{body_rate:.3e} points/s ({body_rate / len(body):.0f} 100-point bodies/s)")
+
+
+def sign_types(sc, n: int = 200_000) -> None:
+    """Exact signed distance with the pseudonormal sign vs the winding number (baseline)."""
+    import igl
+
+    s = max(sc.structures, key=lambda st: len(st.faces))
+    v = np.ascontiguousarray(s.vertices, float)
+    f = np.ascontiguousarray(s.faces, np.int64)
+    pts = np.random.default_rng(1).uniform(s.bounds[0] - 5e-3, s.bounds[1] + 5e-3, (n, 3))
+    rates = {}
+    for name, kind in (("winding number", igl.SIGNED_DISTANCE_TYPE_WINDING_NUMBER),
+                       ("pseudonormal", igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL)):
+        rates[name] = _median_rate(lambda kind=kind: igl.signed_distance(pts, v, f,
+                                                                         sign_type=kind), n, 3)
+    print(f"exact signed distance, {s.name} ({len(f)} faces, median of 3, {n:.0e} points):")
+    for name, r in rates.items():
+        print(f"  {name:15s} {r:12.3e} points/s")
+    print(f"  ratio          {rates['pseudonormal'] / rates['winding number']:12.2f}x")
 
 
 if __name__ == "__main__":

@@ -1,41 +1,16 @@
-"""Shared fixtures and helpers for the anatomy tests (import the fixtures into a test module)."""
+"""Helpers for the anatomy tests: small synthetic meshes and scenes (the shared fixtures,
+``shipped_fields`` and ``sdf_cache`` among them, live in ``conftest.py``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-import pytest
 import yaml
 
-from tacter_ctrl.anatomy import ClearanceField, list_shipped_scenarios, load_scenario
-from tacter_ctrl.anatomy import shipped_scenario as _shipped
 from tacter_ctrl.anatomy.io_mesh import write_mesh
 
 SHIPPED = ("typical", "narrow", "deviated")
-
-
-# Fixtures imported into several test modules are registered once per module; the memo
-# makes the session's grids and cache folder shared between them.
-_MEMO: dict = {}
-
-
-@pytest.fixture(scope="session")
-def sdf_cache(tmp_path_factory) -> Path:
-    """A per-session grid cache (tests never touch ~/.cache)."""
-    if "cache" not in _MEMO:
-        _MEMO["cache"] = tmp_path_factory.mktemp("sdf_cache")
-    return _MEMO["cache"]
-
-
-@pytest.fixture(scope="session")
-def shipped_fields(sdf_cache):
-    """name -> ClearanceField for every shipped scenario (built once per session)."""
-    if "fields" not in _MEMO:
-        assert set(SHIPPED) <= set(list_shipped_scenarios())
-        _MEMO["fields"] = {n: ClearanceField.build(load_scenario(_shipped(n)), cache=sdf_cache)
-                           for n in SHIPPED}
-    return _MEMO["fields"]
 
 
 def box_mesh(lo, hi):

@@ -1,9 +1,127 @@
-"""Suite-wide settings: headless plots, interpreted CasADi (no background compiles), and an
-isolated cache directory per test session."""
+"""Suite-wide settings and the fixtures every module shares.
+
+* Headless plots, interpreted CasADi (no background compiles).
+* ONE cache folder per test session (``TACTER_CACHE_DIR``), shared by every test, by the
+  planner's in-process environment cache and by xdist workers (the controller sets it before
+  the workers start, and they inherit it): distance grids of a phantom are built once a run.
+  Set ``TACTER_TEST_CACHE=/some/folder`` to keep that cache between runs while iterating.
+* Session-scoped robot, model, rig configuration, shipped scenarios and their fields.
+* The slowest-test guard: the default run fails when any single test (set-up + call +
+  tear-down) takes longer than :data:`tolerances.SLOWEST_DEFAULT_TEST_S`, so the fast tier
+  stays fast. Cases that genuinely need longer are marked ``slow``.
+"""
+
+from __future__ import annotations
 
 import os
 import tempfile
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("TACTER_CODEGEN", "0")
+if os.environ.get("TACTER_TEST_CACHE"):
+    os.environ["TACTER_CACHE_DIR"] = os.environ["TACTER_TEST_CACHE"]
 os.environ.setdefault("TACTER_CACHE_DIR", tempfile.mkdtemp(prefix="tacter_test_cache_"))
+
+import pytest  # noqa: E402  (after the environment, which imports below may read)
+from tolerances_suite import SLOWEST_DEFAULT_TEST_S  # noqa: E402
+
+SHIPPED = ("typical", "narrow", "deviated")
+
+
+# --------------------------------------------------------------------------- shared objects
+@pytest.fixture(scope="session")
+def robot():
+    """The shipped TACTER robot description (SI)."""
+    from tacter_ctrl.robot_file import load_robot
+
+    return load_robot()
+
+
+@pytest.fixture(scope="session")
+def model(robot):
+    """One :class:`TactModel` of the shipped robot for the whole session (its CasADi
+    functions are built lazily per topology and shared by every test that uses it)."""
+    from tacter_ctrl.model import TactModel
+
+    return TactModel(robot)
+
+
+@pytest.fixture(scope="session")
+def rig_cfg(robot):
+    """The shipped robot's rig configuration (SI)."""
+    from hardware.rig_config import rig_config
+
+    return rig_config(robot)
+
+
+@pytest.fixture(scope="session")
+def sdf_cache():
+    """The session's one cache folder (distance grids), the same the product code uses."""
+    from tacter_ctrl.anatomy.sdf import cache_dir
+
+    return cache_dir()
+
+
+@pytest.fixture(scope="session")
+def shipped_scenarios():
+    """name -> loaded :class:`Scenario` for every shipped phantom."""
+    from tacter_ctrl.anatomy import list_shipped_scenarios, load_scenario, shipped_scenario
+
+    assert set(SHIPPED) <= set(list_shipped_scenarios())
+    return {n: load_scenario(shipped_scenario(n)) for n in SHIPPED}
+
+
+class _Fields(dict):
+    """name -> ClearanceField, built on first use (a test of one phantom builds only it)."""
+
+    def __init__(self, scenarios):
+        super().__init__()
+        self._scenarios = scenarios
+
+    def __missing__(self, name):
+        from tacter_ctrl.anatomy import ClearanceField
+
+        self[name] = ClearanceField.build(self._scenarios[name])
+        return self[name]
+
+
+@pytest.fixture(scope="session")
+def shipped_fields(shipped_scenarios):
+    """name -> ClearanceField of a shipped phantom at the product's grid spacing, built
+    lazily once per session in the session cache."""
+    return _Fields(shipped_scenarios)
+
+
+# ------------------------------------------------------------------------ slowest-test guard
+_DURATIONS: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report):
+    _DURATIONS[report.nodeid] = _DURATIONS.get(report.nodeid, 0.0) + report.duration
+
+
+def _default_tier(config) -> bool:
+    return (config.getoption("markexpr", "") or "").strip() == "not slow"
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if not _DURATIONS or not _default_tier(session.config) or exitstatus != 0:
+        return
+    if session.config.getoption("collectonly", False) or hasattr(session.config, "workerinput"):
+        return  # collection only, or an xdist worker: the controller sees every report
+    if len(_DURATIONS) < 100:
+        return  # a subset run while iterating, not the default run
+    node, worst = max(_DURATIONS.items(), key=lambda kv: kv[1])
+    if worst > SLOWEST_DEFAULT_TEST_S:
+        session.config._tacter_slowest = (node, worst)
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    slowest = getattr(config, "_tacter_slowest", None)
+    if slowest:
+        node, worst = slowest
+        terminalreporter.write_line(
+            f"FAILED slowest-test guard: {node} took {worst:.1f} s in the default run "
+            f"(limit {SLOWEST_DEFAULT_TEST_S:.0f} s): make it faster or mark it slow",
+            red=True)

@@ -6,7 +6,7 @@ import hashlib
 
 import numpy as np
 import pytest
-from anatomy_fixtures import SHIPPED, sdf_cache, shipped_fields  # noqa: F401
+from anatomy_fixtures import SHIPPED
 
 from tacter_ctrl.anatomy import load_scenario, shipped_scenario
 from tacter_ctrl.anatomy.clearance import INNER_RADIUS, OUTER_RADIUS, SHAFT_RADIUS
@@ -71,7 +71,7 @@ def test_required_targets_and_documented_unreachable(scenario):
 
 
 @pytest.mark.parametrize("name", SHIPPED)
-def test_straight_corridor_clears_every_margin(shipped_fields, name):  # noqa: F811
+def test_straight_corridor_clears_every_margin(shipped_fields, name):
     """Shaft + outer robot straight along the entry axis up to the ostium: all slacks >= 0."""
     field = shipped_fields[name]
     sc = field.scenario
@@ -90,7 +90,7 @@ def test_straight_corridor_clears_every_margin(shipped_fields, name):  # noqa: F
 
 
 @pytest.mark.parametrize("name", SHIPPED)
-def test_ostium_opens_into_sinus_and_targets_are_free(shipped_fields, name):  # noqa: F811
+def test_ostium_opens_into_sinus_and_targets_are_free(shipped_fields, name):
     field = shipped_fields[name]
     sc = field.scenario
     a = sc.target("sphenoid_ostium").point

@@ -1,13 +1,12 @@
-"""Distance grids against exact mesh distances, cache behaviour, gradients, throughput."""
+"""Distance grids against exact mesh distances, cache behaviour, gradients (query throughput
+and build times: ``benchmarks/bench_anatomy.py``)."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
-from anatomy_fixtures import SHIPPED, sdf_cache, shipped_fields  # noqa: F401
-from tolerances_anatomy import FD_GRADIENT, FD_STEP, FLOAT32, GRID_POINTS_PER_S, GRID_VS_EXACT
+from anatomy_fixtures import SHIPPED
+from tolerances_anatomy import FD_GRADIENT, FD_STEP, FLOAT32, GRID_VS_EXACT
 
 from tacter_ctrl.anatomy import ClearanceField, load_scenario, shipped_scenario
 from tacter_ctrl.anatomy.sdf import build_grid, cache_dir, cached_grid
@@ -23,7 +22,7 @@ def _sample(grid, structure, rng, n_box=600, n_surf=600):
 
 
 @pytest.mark.parametrize("name", SHIPPED)
-def test_grid_matches_exact_for_every_structure(shipped_fields, name):  # noqa: F811
+def test_grid_matches_exact_for_every_structure(shipped_fields, name):
     field = shipped_fields[name]
     rng = np.random.default_rng(7)
     checked = 0
@@ -45,7 +44,7 @@ def test_grid_matches_exact_for_every_structure(shipped_fields, name):  # noqa: 
     assert checked >= 12
 
 
-def test_sign_convention_free_space_positive_inside(shipped_fields):  # noqa: F811
+def test_sign_convention_free_space_positive_inside(shipped_fields):
     field = shipped_fields["typical"]
     sc = field.scenario
     centre = sc.structure("nasal_cavity").mesh.bounds.mean(0)
@@ -74,7 +73,7 @@ def test_cache_hit_and_env_override(tmp_path, monkeypatch):
     assert not hit3
 
 
-def test_gradient_matches_finite_differences(shipped_fields):  # noqa: F811
+def test_gradient_matches_finite_differences(shipped_fields):
     field = shipped_fields["typical"]
     rng = np.random.default_rng(3)
     grid = field.grids["middle_turbinate"]
@@ -93,7 +92,7 @@ def test_gradient_matches_finite_differences(shipped_fields):  # noqa: F811
     assert np.all(np.abs(np.linalg.norm(gn, axis=1) - 1.0) < 0.1)
 
 
-def test_outside_grid_saturates_or_falls_back_exact(shipped_fields):  # noqa: F811
+def test_outside_grid_saturates_or_falls_back_exact(shipped_fields):
     field = shipped_fields["typical"]
     sc = field.scenario
     # basilar artery has no grid (outside the clearance region): points near it go exact
@@ -120,18 +119,7 @@ def test_build_grid_small_sphere_analytic():
     assert np.max(np.abs(g.interpolate(pts) - analytic)) < GRID_VS_EXACT + 2e-5
 
 
-def test_grid_throughput(shipped_fields):  # noqa: F811
-    grid = shipped_fields["typical"].grids["nasal_cavity"]
-    pts = np.random.default_rng(0).uniform(grid.origin, grid.upper, (1_000_000, 3))
-    best = np.inf
-    for _ in range(3):
-        t = time.perf_counter()
-        grid.interpolate(pts)
-        best = min(best, time.perf_counter() - t)
-    assert len(pts) / best >= GRID_POINTS_PER_S
-
-
-def test_field_build_respects_spacing_and_exposes_arrays(shipped_fields):  # noqa: F811
+def test_field_build_respects_spacing_and_exposes_arrays(shipped_fields):
     field = shipped_fields["narrow"]
     for g in field.grids.values():
         if g is None:

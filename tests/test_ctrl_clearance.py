@@ -1,26 +1,19 @@
 """The controller's anatomy clearance (virtual fixture): the combined slack grid against the
-exact per-structure field, and its speed (it runs up to twice per control tick)."""
-
-import time
+exact per-structure field. Its speed (it runs up to twice per control tick) is measured by
+``benchmarks/bench_control.py`` (closed loop in anatomy, fixture vs exact field)."""
 
 import numpy as np
 import pytest
+from tolerances_ctrl import FIXTURE_VS_EXACT_M
 
 from estimators.tip_model import TipKinematics
-from hardware.rig_config import rig_config
 from tacter_ctrl.control.loop import clearance_function
-from tests.tolerances_ctrl import FIXTURE_CALL_S, FIXTURE_VS_EXACT_M
 
 
 @pytest.fixture(scope="module")
-def env():
-    from tacter_ctrl.anatomy import load_scenario, shipped_scenario
-    from tacter_ctrl.model import TactModel
-    from tacter_ctrl.robot_file import load_robot
-
-    robot = load_robot(None)
-    kin = TipKinematics.from_rig_config(TactModel(robot), rig_config(robot))
-    return kin, clearance_function(kin, load_scenario(shipped_scenario("narrow")))
+def env(model, rig_cfg, shipped_scenarios):
+    kin = TipKinematics.from_rig_config(model, rig_cfg)
+    return kin, clearance_function(kin, shipped_scenarios["narrow"])
 
 
 def _configs(kin, n, seed=0):
@@ -49,13 +42,3 @@ def test_fast_clearance_matches_the_exact_field(env):
         assert min(v[0] for v in roles.values()) == pytest.approx(exact, abs=1e-12)
         assert all(isinstance(v[2], bool) for v in roles.values())
     assert near >= 30
-
-
-def test_fast_clearance_is_fast(env):
-    kin, clear = env
-    a = next(_configs(kin, 1, seed=3))
-    clear(a)
-    t = time.perf_counter()
-    for _ in range(50):
-        clear(a)
-    assert (time.perf_counter() - t) / 50 <= FIXTURE_CALL_S

@@ -2,19 +2,19 @@
 
 import numpy as np
 import pytest
-
-from hardware.rig_config import rig_config
-from hardware.sim_rig import SimulatedRig
-from hardware.sim_tracker import SimulatedTracker
-from tacter_ctrl.control.executor import ExecutionError, execute_plan, plan_axis_targets
-from tacter_ctrl.control.trajectories import paper_configurations
-from tests.tolerances_ctrl import (
+from tolerances_ctrl import (
     BASE_FOLLOW_M,
     CLOSED_LOOP_MAX_M,
     CLOSED_LOOP_MEAN_M,
     DROPOUT_DEVIATION_M,
     OPEN_LOOP_MEAN_RANGE_M,
 )
+
+from hardware.rig_config import rig_config
+from hardware.sim_rig import SimulatedRig
+from hardware.sim_tracker import SimulatedTracker
+from tacter_ctrl.control.executor import ExecutionError, execute_plan, plan_axis_targets
+from tacter_ctrl.control.trajectories import paper_configurations
 
 
 @pytest.fixture(scope="module")

@@ -9,12 +9,13 @@ import pytest
 
 pyigtl = pytest.importorskip("pyigtl")
 
+from tolerances_ctrl import IGTL_POINT_M  # noqa: E402
+
 from hardware.rig_config import rig_config  # noqa: E402
 from hardware.sim_rig import SimulatedRig  # noqa: E402
 from hardware.sim_tracker import SimulatedTracker  # noqa: E402
 from tacter_ctrl.control.igtl_bridge import IGTLBridge, IGTLError  # noqa: E402
 from tacter_ctrl.control.teleop import ScriptedInput, TeleopSession  # noqa: E402
-from tests.tolerances_ctrl import IGTL_POINT_M  # noqa: E402
 
 
 def _free_port() -> int:

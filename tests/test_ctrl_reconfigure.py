@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from tolerances_ctrl import RETIME_PREDICTED_M, SLACK_TRACK_M
 
 from estimators.tip_model import TipKinematics
 from hardware.rig_config import rig_config
@@ -14,7 +15,6 @@ from tacter_ctrl.control.controller import TipController
 from tacter_ctrl.control.executor import plan_axis_targets
 from tacter_ctrl.control.reconfigure import RollScheduler
 from tacter_ctrl.control.trajectories import paper_configurations
-from tests.tolerances_ctrl import RETIME_PREDICTED_M, SLACK_TRACK_M
 
 #: off-plane model error of the simulated true robot at the start of an R trajectory (m)
 BIAS = np.array([-1.0e-3, -1.49e-3, 0.45e-3])

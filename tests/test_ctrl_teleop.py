@@ -12,6 +12,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tolerances_ctrl import (
+    TELEOP_DIRECTION_COS,
+    TELEOP_DISTANCE_RANGE,
+    TELEOP_HOLD_DRIFT_M,
+)
 
 from hardware.rig_config import rig_config
 from hardware.sim_rig import SimulatedRig
@@ -25,11 +30,6 @@ from tacter_ctrl.control.teleop import (
     TeleopSession,
 )
 from tacter_ctrl.errors import InputError
-from tests.tolerances_ctrl import (
-    TELEOP_DIRECTION_COS,
-    TELEOP_DISTANCE_RANGE,
-    TELEOP_HOLD_DRIFT_M,
-)
 
 
 @pytest.fixture(scope="module")

@@ -5,10 +5,10 @@ import math
 import numpy as np
 import pytest
 from scipy.stats import chi2
+from tolerances_ctrl import BIAS_WITH_OUTLIERS_M
 
 from estimators.kalman import EKFTipEstimator, EstimatorOptions, UKFTipEstimator
 from hardware.rig_config import rig_config
-from tests.tolerances_ctrl import BIAS_WITH_OUTLIERS_M
 
 
 @pytest.fixture(scope="module")

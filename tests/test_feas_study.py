@@ -1,5 +1,7 @@
-"""Acceptance: two phantoms x six targets x two robot variants, end to end through the CLI,
-on a local process pool of two workers; a re-run skips everything."""
+"""End to end through the CLI on a local process pool of two workers; a re-run skips
+everything. Default run: one phantom x two targets (planned, unreachable) x two
+robot variants (integration). Slow tier: the acceptance study, two phantoms x six targets x
+two robot variants."""
 
 import csv
 import sqlite3
@@ -13,25 +15,42 @@ from tacter_ctrl.cli.main import main
 ROBOTS = ("scenarios/robots/tacter.yaml", "scenarios/robots/tacter_long_outer.yaml")
 
 
-@pytest.fixture(scope="module")
-def study(tmp_path_factory):
-    out = tmp_path_factory.mktemp("feas_study")
-    argv = ["feasibility", "--scenarios", "typical", "narrow", "--targets", "all",
-            "--targets", SINUS_BOX, "--workers", "2", "--time-limit", str(TIME_LIMIT),
-            "--timeout", "90", "--quiet", "-o", str(out)]
+FULL = (("typical", "narrow"), ("all", SINUS_BOX))
+SMALL = (("typical",), ("sphenoid_ostium,prepontine_cistern",))
+
+
+def _argv(out, scenarios, targets):
+    argv = ["feasibility", "--scenarios", *scenarios]
+    for t in targets:
+        argv += ["--targets", t]
+    argv += ["--workers", "2", "--time-limit", str(TIME_LIMIT), "--timeout", "90", "--quiet",
+             "-o", str(out)]
     for r in ROBOTS:
         argv += ["--robot", r]
+    return argv
+
+
+@pytest.fixture(scope="module", params=[
+    pytest.param(SMALL, id="small", marks=pytest.mark.integration),
+    pytest.param(FULL, id="acceptance", marks=pytest.mark.slow)])
+def study(request, tmp_path_factory):
+    scenarios, targets = request.param
+    out = tmp_path_factory.mktemp("feas_study")
+    argv = _argv(out, scenarios, targets)
     assert main(argv) == 0
-    return out, argv
+    n_targets = 6 if "all" in targets else 2   # all: 4 shipped targets + 2 box points
+    return out, argv, scenarios, len(scenarios) * n_targets * len(ROBOTS)
 
 
 def test_every_query_recorded_with_metrics(study):
-    out, _ = study
+    out, _, scenarios, n = study
     with ResultStore(out, readonly=True) as st:
         res = st.results()
-    assert len(res) == 2 * 6 * 2
+    assert len(res) == n
     assert {(r.scenario, r.robot) for r in res} == {
-        (s, r) for s in ("typical", "narrow") for r in ("tacter", "tacter_long_outer")}
+        (s, r) for s in scenarios for r in ("tacter", "tacter_long_outer")}
+    assert any(r.target == "prepontine_cistern" for r in res)
+    assert any(r.planned for r in res)
     assert all(r.status == "ok" for r in res), [r.reason for r in res if not r.ok]
     for r in res:
         if r.target == "prepontine_cistern":
@@ -56,26 +75,26 @@ def test_every_query_recorded_with_metrics(study):
 
 
 def test_report_csv_and_store(study):
-    out, _ = study
+    out, _, scenarios, n = study
     html = (out / "report.html").read_text()
-    for name in ("typical", "narrow"):
+    for name in scenarios:
         assert (out / "figures" / f"reachability_{name}.png").stat().st_size > 10_000
         assert f"reachability_{name}.png" in html
         assert (out / "figures" / f"closest_{name}_1.png").is_file()
     assert "tacter_long_outer" in html and "Summary per robot variant" in html
     rows = list(csv.DictReader(open(out / "results.csv")))
-    assert len(rows) == 24
+    assert len(rows) == n
     con = sqlite3.connect(out / "results.sqlite")
     assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert con.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
 
 
 def test_rerun_skips_finished(study, capsys):
-    out, argv = study
+    out, argv, _, n = study
     with ResultStore(out, readonly=True) as st:
         before = st.raw_rows()
     assert main(argv + ["--no-report"]) == 0
-    assert "24 already done, 0 run now" in capsys.readouterr().out
+    assert f"{n} already done, 0 run now" in capsys.readouterr().out
     with ResultStore(out, readonly=True) as st:
         assert st.raw_rows() == before
         assert len(st.runs()) == 2

@@ -9,9 +9,36 @@ from model_fixtures import elastica_rod
 from tacter_ctrl.model import TactModel, codegen
 
 
-def test_compiled_functions_match_interpreted(monkeypatch, tmp_path):
+def _need_compiler():
     if not any(shutil.which(c) for c in ("gcc", "cc", "clang")):
         pytest.skip("no C compiler on this machine: the interpreted fallback is what runs")
+
+
+def test_compilation_builds_caches_and_loads_a_small_function(monkeypatch, tmp_path):
+    """The compile -> cache -> load path on a two-line function (the model's own compile is
+    the slow test below: 10-30 s of gcc)."""
+    import casadi as ca
+
+    _need_compiler()
+    monkeypatch.setenv("TACTER_CODEGEN", "1")
+    monkeypatch.setenv("TACTER_CACHE_DIR", str(tmp_path))
+    x = ca.SX.sym("x", 2)
+    f = ca.Function("tiny", [x], [ca.sin(x[0]) * x[1], ca.dot(x, x)])
+    job = codegen.start({"f": f})
+    got = job.poll(wait=True)
+    assert got is not None and not job.failed
+    libs = list((tmp_path / "casadi").glob("tact_*.so"))
+    assert len(libs) == 1
+    a = [float(v) for v in got["f"]([0.3, 2.0])]
+    b = [float(v) for v in f([0.3, 2.0])]
+    assert np.allclose(a, b, atol=1e-15)
+    again = codegen.start({"f": f})              # cached: nothing to compile
+    assert again._proc is None and again.poll() is not None
+
+
+@pytest.mark.slow
+def test_compiled_functions_match_interpreted(monkeypatch, tmp_path):
+    _need_compiler()
     monkeypatch.setenv("TACTER_CODEGEN", "1")
     monkeypatch.setenv("TACTER_CACHE_DIR", str(tmp_path))
     robot = elastica_rod()

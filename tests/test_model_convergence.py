@@ -1,19 +1,20 @@
-"""Convergence over the whole TACTER range (issue 2): 1000 seeded loaded samples."""
+"""Convergence over the whole TACTER range (issue 2): seeded loaded samples, 100 in the
+default run and the acceptance sweep of 1000 under -m slow (same generator, same seed: the
+first 100 samples are the acceptance sweep's first 100)."""
 
 import math
 import time
 
 import numpy as np
+import pytest
 
-from tacter_ctrl.model import TactModel
 from tacter_ctrl.model.actuation import make_actuation_arrays
-from tacter_ctrl.robot_file import load_robot
 
 
-def test_thousand_sample_sweep_converges(capsys):
-    model = TactModel(load_robot())
+@pytest.mark.parametrize("n", [pytest.param(100, id="100"),
+                               pytest.param(1000, id="1000", marks=pytest.mark.slow)])
+def test_loaded_sample_sweep_converges(model, capsys, n):
     rng = np.random.default_rng(2026)
-    n = 1000
     times, iters, failures = [], [], []
     fk = None
     for k in range(n):

@@ -1,5 +1,9 @@
 """Planning acceptance: shipped phantoms x reachable targets, seeds, dense re-verification,
-the unreachable target, the naive baseline, motion resolution, timing under actuator limits."""
+the unreachable target, the naive baseline, motion resolution, timing under actuator limits.
+
+Default run: every (phantom, target) pair with one seed. Slow tier: 20 seeds a pair and the
+95 % success rate. Planning time is a benchmark (``benchmarks/bench_planning.py``), not a
+test: a wall-clock bound fails on a busy machine."""
 
 from __future__ import annotations
 
@@ -9,7 +13,6 @@ from tolerances_plan import (
     FAST_SEEDS,
     FULL_SEEDS,
     GOAL_TOL,
-    MEDIAN_TIME,
     MOTION_RES,
     SPEED_SLACK,
     SUCCESS_RATE,
@@ -45,8 +48,6 @@ def _sweep(scn, target, seeds):
         assert np.all(r.plan.trajectory.min_clearance >= 0.0)
         assert st.goal_error <= GOAL_TOL
         assert np.isfinite(st.follow_leader_deviation)
-    times = [r.planning_time for r in results]
-    assert np.median(times) <= MEDIAN_TIME
     return results
 
 

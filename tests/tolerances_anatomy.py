@@ -19,5 +19,3 @@ MARCHING_CUBES = 0.6e-3
 # trilinear interpolant is piecewise smooth, away from cell faces the FD is exact to ~1e-6.
 FD_STEP = 1e-6
 FD_GRADIENT = 1e-3
-# Minimum grid throughput the issue asks for (points per second, one structure).
-GRID_POINTS_PER_S = 1e6

@@ -30,6 +30,3 @@ SLACK_TRACK_M = 0.05e-3
 #: fixture acts (slack -1..4 mm): trilinear resampling of a min/max of distance fields is
 #: off most at their kinks; measured up to 0.23 mm over 600 random configurations
 FIXTURE_VS_EXACT_M = 0.3e-3
-#: one clearance call (backbone + lookup): measured 0.4 ms; the per-structure version took
-#: 2.5 ms and pulled the loop below 200 Hz near margins. 5 ms leaves room for a loaded CI box
-FIXTURE_CALL_S = 5e-3

@@ -7,15 +7,18 @@ occupy: OUTSIDE a solid (wall, critical, target region) and INSIDE a free-space 
 
 Build: exact distances on a coarse grid (stride 4) decide which coarse cells can hold
 |d| < band (1-Lipschitz bound); only the fine nodes of those cells are computed exactly (libigl
-AABB + pseudonormal sign when installed, else trimesh), the rest are set to +-band. Grids are
+AABB tree when installed, else trimesh; pseudonormal sign on watertight meshes, winding
+number otherwise), the rest are set to +-band. Grids are
 cached as ``.npz`` in ``$TACTER_CACHE_DIR`` (default ``~/.cache/tacter/sdf``) under a key made
 of the mesh content hash and the grid parameters.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +30,8 @@ DEFAULT_SPACING = 0.25e-3
 DEFAULT_BAND = 5e-3
 _COARSE = 4
 _CHUNK = 1_000_000
+
+log = logging.getLogger(__name__)
 
 
 def cache_dir() -> Path:
@@ -140,14 +145,19 @@ class DistanceGrid:
 
 
 def exact_signed_distance(vertices: np.ndarray, faces: np.ndarray,
-                          points: np.ndarray) -> np.ndarray:
+                          points: np.ndarray, *, watertight: bool | None = None) -> np.ndarray:
     """Exact signed distance, positive OUTSIDE the closed mesh, m.
 
-    Uses libigl (AABB tree, pseudonormal sign) when installed, else trimesh.
+    Uses libigl's AABB tree when installed, else trimesh. The sign comes from the
+    angle-weighted pseudonormal of the closest feature on a watertight mesh (exact there, and
+    the cheapest: one tree query a point) and from the winding number otherwise (robust to
+    holes, about 10x slower on large meshes).
 
     Parameters
     ----------
     vertices : (v, 3) float, m;  faces : (f, 3) int;  points : (n, 3) float, m
+    watertight : bool or None
+        Whether the mesh is closed and consistently oriented (None: check it).
     """
     points = np.ascontiguousarray(points, dtype=float)
     out = np.empty(len(points))
@@ -158,8 +168,13 @@ def exact_signed_distance(vertices: np.ndarray, faces: np.ndarray,
     if igl is not None:
         v = np.ascontiguousarray(vertices, dtype=float)
         f = np.ascontiguousarray(faces, dtype=np.int64)
+        if watertight is None:
+            watertight = _is_watertight(v, f)
+        sign = (igl.SIGNED_DISTANCE_TYPE_PSEUDONORMAL if watertight
+                else igl.SIGNED_DISTANCE_TYPE_WINDING_NUMBER)
         for a in range(0, len(points), _CHUNK):
-            out[a:a + _CHUNK] = igl.signed_distance(points[a:a + _CHUNK], v, f)[0]
+            out[a:a + _CHUNK] = igl.signed_distance(points[a:a + _CHUNK], v, f,
+                                                    sign_type=sign)[0]
         return out
     import trimesh
 
@@ -167,6 +182,14 @@ def exact_signed_distance(vertices: np.ndarray, faces: np.ndarray,
     for a in range(0, len(points), _CHUNK):
         out[a:a + _CHUNK] = -trimesh.proximity.signed_distance(mesh, points[a:a + _CHUNK])
     return out
+
+
+def _is_watertight(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Closed, edge-manifold and consistently wound (every directed edge once, reversed once)."""
+    import trimesh
+
+    return bool(trimesh.Trimesh(vertices, faces, process=False).is_winding_consistent
+                and trimesh.Trimesh(vertices, faces, process=False).is_watertight)
 
 
 def grid_box(lo: np.ndarray, hi: np.ndarray, spacing: float) -> tuple[np.ndarray, tuple]:
@@ -183,11 +206,12 @@ def build_grid(name: str, vertices: np.ndarray, faces: np.ndarray, lo: np.ndarra
     origin, shape = grid_box(lo, hi, spacing)
     shape_a = np.array(shape)
     sign = -1.0 if positive_inside else 1.0
+    watertight = _is_watertight(np.asarray(vertices, float), np.asarray(faces))
     # 1. coarse nodes (stride 4), exact
     cshape = (shape_a - 1) // _COARSE + 1
-    cidx = np.stack(np.meshgrid(*[np.arange(n) for n in cshape], indexing="ij"), -1)
-    cpts = origin + (cidx.reshape(-1, 3) * (_COARSE * spacing))
-    cd = exact_signed_distance(vertices, faces, cpts).reshape(tuple(cshape))
+    cpts = _lattice(origin, _COARSE * spacing, cshape)
+    cd = exact_signed_distance(vertices, faces, cpts,
+                               watertight=watertight).reshape(tuple(cshape))
     # 2. coarse cells that may hold |d| < band (Lipschitz: |d| >= min corner |d| - half diag)
     a = np.abs(cd)
     cmin = a[:-1, :-1, :-1]
@@ -202,8 +226,8 @@ def build_grid(name: str, vertices: np.ndarray, faces: np.ndarray, lo: np.ndarra
     near = [np.minimum((np.arange(n) + _COARSE // 2) // _COARSE, cn - 1)
             for n, cn in zip(shape, cshape, strict=True)]
     csign = np.where(cd[np.ix_(*near)] < 0, -1.0, 1.0).astype(np.float32)
-    values = (sign * band) * csign
-    # 4. exact values at the nodes of active cells
+    values = (np.float32(sign * band) * csign).ravel()
+    # 4. exact values at the nodes of active cells (the fine nodes of a cell, both faces)
     rep = np.repeat(np.repeat(np.repeat(active, _COARSE, 0), _COARSE, 1), _COARSE, 2)
     mask = np.zeros(shape, dtype=bool)
     m = rep.shape
@@ -211,13 +235,27 @@ def build_grid(name: str, vertices: np.ndarray, faces: np.ndarray, lo: np.ndarra
         for dy in (0, 1):
             for dz in (0, 1):
                 mask[dx:dx + m[0], dy:dy + m[1], dz:dz + m[2]] |= rep
-    idx = np.nonzero(mask)
-    if len(idx[0]):
-        pts = origin + spacing * np.stack(idx, axis=1)
-        d = exact_signed_distance(vertices, faces, pts)
-        values[idx] = np.clip(sign * d, -band, band)
-    return DistanceGrid(name, origin, float(spacing), values.astype(np.float32), float(band),
+    flat = np.flatnonzero(mask)
+    if len(flat):
+        ijk = np.empty((len(flat), 3))
+        ijk[:, 0], rest = np.divmod(flat, shape[1] * shape[2])
+        ijk[:, 1], ijk[:, 2] = np.divmod(rest, shape[2])
+        pts = origin + spacing * ijk
+        d = exact_signed_distance(vertices, faces, pts, watertight=watertight)
+        values[flat] = np.clip(sign * d, -band, band)
+    return DistanceGrid(name, origin, float(spacing), values.reshape(shape), float(band),
                         bool(positive_inside))
+
+
+def _lattice(origin: np.ndarray, step: float, counts) -> np.ndarray:
+    """(prod(counts), 3) node positions of a regular lattice, C order (x slowest)."""
+    axes = [origin[a] + step * np.arange(counts[a]) for a in range(3)]
+    out = np.empty((int(np.prod(counts)), 3))
+    grid = out.reshape(*(int(c) for c in counts), 3)
+    grid[..., 0] = axes[0][:, None, None]
+    grid[..., 1] = axes[1][None, :, None]
+    grid[..., 2] = axes[2][None, None, :]
+    return out
 
 
 def grid_key(content_hash: str, lo: np.ndarray, hi: np.ndarray, spacing: float, band: float,
@@ -248,22 +286,22 @@ def cached_grid(name: str, vertices: np.ndarray, faces: np.ndarray, content_hash
         True when it came from the cache.
     """
     key = grid_key(content_hash, lo, hi, spacing, band, positive_inside)
-    path = None
-    if cache is not False:
-        folder = Path(cache) if cache is not None else cache_dir()
-        path = folder / f"{key}.npz"
-        if path.is_file():
-            try:
-                with np.load(path) as z:
-                    grid = DistanceGrid(name, z["origin"], float(z["spacing"]),
-                                        z["values"].astype(np.float32), float(z["band"]),
-                                        bool(z["positive_inside"]))
-                return grid, True
-            except (OSError, ValueError, KeyError):
-                pass  # corrupt cache entry: rebuild and overwrite
-    grid = build_grid(name, vertices, faces, lo, hi, positive_inside=positive_inside,
-                      spacing=spacing, band=band)
-    if path is not None:
+    if cache is False:
+        return build_grid(name, vertices, faces, lo, hi, positive_inside=positive_inside,
+                          spacing=spacing, band=band), False
+    folder = Path(cache) if cache is not None else cache_dir()
+    path = folder / f"{key}.npz"
+    grid = _load_cached(name, path)
+    if grid is not None:
+        return grid, True
+    # one builder per entry: processes sharing the cache (pool workers, test workers) wait
+    # for the first instead of building the same grid again
+    with _entry_lock(folder, key):
+        grid = _load_cached(name, path)
+        if grid is not None:
+            return grid, True
+        grid = build_grid(name, vertices, faces, lo, hi, positive_inside=positive_inside,
+                          spacing=spacing, band=band)
         from tacter_ctrl.anatomy.io_mesh import atomic_write_bytes
 
         buf = io.BytesIO()
@@ -271,6 +309,41 @@ def cached_grid(name: str, vertices: np.ndarray, faces: np.ndarray, content_hash
                  band=grid.band, positive_inside=grid.positive_inside)
         try:
             atomic_write_bytes(path, buf.getvalue())
-        except OSError:
-            pass  # read-only cache: keep the grid in memory only
+        except OSError as exc:
+            log.info("distance-grid cache %s not written (%s): kept in memory only", path, exc)
     return grid, False
+
+
+def _load_cached(name: str, path: Path) -> DistanceGrid | None:
+    """The cached grid at ``path``, or None when absent or unreadable (then rebuilt)."""
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path) as z:
+            return DistanceGrid(name, z["origin"], float(z["spacing"]),
+                                z["values"].astype(np.float32), float(z["band"]),
+                                bool(z["positive_inside"]))
+    except (OSError, ValueError, KeyError) as exc:
+        log.warning("distance-grid cache entry %s unreadable (%s): rebuilding it", path, exc)
+        return None
+
+
+@contextlib.contextmanager
+def _entry_lock(folder: Path, key: str):
+    """Exclusive advisory lock on one cache entry (no lock when the folder is read-only)."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fh = open(folder / f"{key}.lock", "a+b")  # noqa: SIM115 (held across the yield)
+    except OSError:
+        yield
+        return
+    try:
+        try:
+            import fcntl
+
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        except (ImportError, OSError):
+            pass  # no advisory locks here: at worst two processes build the same grid
+        yield
+    finally:
+        fh.close()
