@@ -25,13 +25,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from scipy.optimize import least_squares  # noqa: E402
+from scipy.optimize import least_squares
 
-from tacter_ctrl.ik import IKProblem, IKSolver  # noqa: E402
-from tacter_ctrl.ik.problem import resolve  # noqa: E402
-from tacter_ctrl.ik.workspace import random_configurations  # noqa: E402
-from tacter_ctrl.model import TactModel  # noqa: E402
-from tacter_ctrl.robot_file import load_robot  # noqa: E402
+from tacter_ctrl.ik import IKProblem, IKSolver
+from tacter_ctrl.ik.problem import resolve
+from tacter_ctrl.ik.workspace import random_configurations
+from tacter_ctrl.model import TactModel
+from tacter_ctrl.robot_file import load_robot
 
 TOL = 1e-6  # m
 

@@ -20,7 +20,7 @@ import time
 os.environ.setdefault("MPLBACKEND", "Agg")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 REACHABLE = ("sphenoid_ostium", "sphenoid_sinus_center", "sellar_face")
 

@@ -45,7 +45,7 @@ class TelemetryRecorder:
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+            self._fh = open(self.path, "wb")  # closed in close()
         except OSError as exc:
             raise TelemetryError(f"{self.path}: cannot create the log: {exc.strerror}") from None
         self._w = Writer(self._fh, compression=CompressionType.NONE, chunk_size=256 * 1024)

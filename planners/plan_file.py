@@ -32,8 +32,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from planners.errors import PlanFileError
+from tacter_ctrl.fileio import atomic_write
 
 PLAN_SCHEMA = "tacter.plan"
 PLAN_SCHEMA_VERSION = 1
@@ -321,21 +320,7 @@ def plan_from_dict(doc: dict[str, Any], source: str = "<dict>") -> Plan:
 
 def save_plan(plan: Plan, path: str | Path) -> Path:
     """Write ``plan`` as JSON to ``path`` atomically (temp file + rename); returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(plan_to_dict(plan), indent=1)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(path, json.dumps(plan_to_dict(plan), indent=1))
 
 
 def load_plan(path: str | Path) -> Plan:

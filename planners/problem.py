@@ -81,10 +81,6 @@ class PlanningProblem:
     goals: GoalSet
     build_time: float
 
-    def with_target(self, target, goal_tolerance: float | None = None) -> PlanningProblem:
-        """Same scenario, space and checker; new target (IK goals recomputed)."""
-        return _with_target(self, target, goal_tolerance or self.goal_tolerance)
-
 
 @dataclass(frozen=True, eq=False)
 class _Env:
@@ -199,17 +195,6 @@ def build_problem(scenario_path, target, *, goal_tolerance: float = DEFAULT_GOAL
     return PlanningProblem(env.scenario, env.path, env.robot_file, env.model, env.field, env.fk,
                            env.space, env.checker, name, point, reachable, note, start,
                            goal_tolerance, goals, time.perf_counter() - t0)
-
-
-def _with_target(pb: PlanningProblem, target, tol: float) -> PlanningProblem:
-    env = _Env(pb.scenario, pb.scenario_path, pb.robot_file, pb.model, pb.field, pb.fk, pb.space,
-               pb.checker)
-    t0 = time.perf_counter()
-    name, point, reachable, note = resolve_target(pb.scenario, target)
-    goals = compute_goals(env, point, tol)
-    return PlanningProblem(pb.scenario, pb.scenario_path, pb.robot_file, pb.model, pb.field,
-                           pb.fk, pb.space, pb.checker, name, point, reachable, note, pb.start,
-                           tol, goals, time.perf_counter() - t0)
 
 
 def compute_goals(env, point: np.ndarray, tol: float) -> GoalSet:

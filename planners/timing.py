@@ -62,10 +62,9 @@ def base_ranges(robot) -> tuple[tuple[float, float] | None, tuple[float, float] 
     """(insertion (lo, hi) m, roll (lo, hi) rad) of the rig's base stage, None if absent."""
     from hardware.rig_config import rig_config
 
-    try:
-        cfg = rig_config(robot)
-    except Exception:  # no rig block: no base-stage limits
+    if not robot.rig:  # no rig block: no base-stage limits (a bad block raises, named)
         return None, None
+    cfg = rig_config(robot)
     out = {}
     for ax in cfg.axes:
         if ax.name in ("base_insertion", "base_roll"):

@@ -118,32 +118,3 @@ class BodyChecker:
         """(k,) bool."""
         return self.evaluate(q)[0] >= self.inflate
 
-    def motion(self, q1: np.ndarray, q2: np.ndarray, u_dist: float, max_refine: int = 8) -> bool:
-        """True when the straight motion q1 -> q2 (SI) stays valid (both ends included).
-
-        Samples at most ``resolution`` of node motion apart: start from ``u_dist`` (OMPL
-        distance, mm of body motion by construction) / resolution intervals, then bisect
-        intervals whose largest node displacement exceeds the resolution.
-        """
-        self.motion_checks += 1
-        n = max(1, int(np.ceil(u_dist / (self.resolution * 1e3))))
-        s = np.linspace(0.0, 1.0, n + 1)
-        q1 = np.asarray(q1, float)
-        dq = np.asarray(q2, float) - q1
-        slack, _, nodes, _ = self.evaluate(q1 + s[:, None] * dq)
-        if np.any(slack < self.inflate):
-            return False
-        for _ in range(max_refine):
-            disp = np.linalg.norm(np.diff(nodes, axis=0), axis=2).max(axis=1)
-            bad = np.nonzero(disp > self.resolution)[0]
-            if not len(bad):
-                return True
-            mids = 0.5 * (s[bad] + s[bad + 1])
-            m_slack, _, m_nodes, _ = self.evaluate(q1 + mids[:, None] * dq)
-            if np.any(m_slack < self.inflate):
-                return False
-            s = np.concatenate([s, mids])
-            order = np.argsort(s)
-            s = s[order]
-            nodes = np.concatenate([nodes, m_nodes])[order]
-        return True

@@ -22,8 +22,8 @@ if os.environ.get("TACTER_TEST_CACHE"):
     os.environ["TACTER_CACHE_DIR"] = os.environ["TACTER_TEST_CACHE"]
 os.environ.setdefault("TACTER_CACHE_DIR", tempfile.mkdtemp(prefix="tacter_test_cache_"))
 
-import pytest  # noqa: E402  (after the environment, which imports below may read)
-from tolerances_suite import SLOWEST_DEFAULT_TEST_S  # noqa: E402
+import pytest  # after the environment above, which the imports below read
+from tolerances_suite import SLOWEST_DEFAULT_TEST_S
 
 SHIPPED = ("typical", "narrow", "deviated")
 

@@ -59,13 +59,13 @@ def test_cache_hit_and_env_override(tmp_path, monkeypatch):
     s = sc.structure("pituitary")
     lo, hi = s.bounds[0] - 2e-3, s.bounds[1] + 2e-3
     monkeypatch.setenv("TACTER_CACHE_DIR", str(tmp_path / "c"))
-    assert cache_dir() == tmp_path / "c"
+    assert cache_dir() == tmp_path / "c" / "sdf"
     g1, hit1 = cached_grid(s.name, s.vertices, s.faces, s.content_hash, lo, hi,
                            positive_inside=False)
     g2, hit2 = cached_grid(s.name, s.vertices, s.faces, s.content_hash, lo, hi,
                            positive_inside=False)
     assert (hit1, hit2) == (False, True)
-    assert len(list((tmp_path / "c").glob("*.npz"))) == 1
+    assert len(list((tmp_path / "c" / "sdf").glob("*.npz"))) == 1
     np.testing.assert_array_equal(g1.values, g2.values)
     # a different mesh (content hash) is a different entry
     v2 = s.vertices * 1.01

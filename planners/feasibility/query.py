@@ -44,6 +44,7 @@ from pathlib import Path
 import numpy as np
 
 from planners.feasibility.spec import QuerySpec
+from tacter_ctrl.fileio import atomic_write
 
 #: Query outcomes. ``planned`` is the only success; the last three come from the executor.
 OUTCOMES = ("planned", "no_plan", "unverified", "blocked", "unreachable", "start_collides",
@@ -178,9 +179,7 @@ def scenario_for_robot(scenario_path: str | Path, robot_file: str | Path) -> Pat
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "scenario.yaml"
     if not path.is_file() or path.read_text() != out_text:
-        tmp = folder / f".scenario.{os.getpid()}.tmp"
-        tmp.write_text(out_text)
-        os.replace(tmp, path)
+        atomic_write(path, out_text, durable=False)  # a per-machine copy, remade if lost
     _SCENARIO_COPIES[key] = path
     return path
 

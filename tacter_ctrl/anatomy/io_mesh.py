@@ -8,14 +8,13 @@ converts the vertices into the requested anatomical convention (LPS <-> RAS nega
 
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from tacter_ctrl.anatomy.errors import ScenarioError
+from tacter_ctrl.fileio import atomic_write
 
 MESH_SUFFIXES = (".stl", ".obj", ".ply")
 _SPACE_RE = re.compile(rb"SPACE\s*=\s*(LPS|RAS)", re.IGNORECASE)
@@ -132,18 +131,5 @@ def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder + os.replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    """Write ``data`` to ``path`` atomically (:func:`tacter_ctrl.fileio.atomic_write`)."""
+    atomic_write(path, data)

@@ -9,7 +9,7 @@ Build: exact distances on a coarse grid (stride 4) decide which coarse cells can
 |d| < band (1-Lipschitz bound); only the fine nodes of those cells are computed exactly (libigl
 AABB tree when installed, else trimesh; pseudonormal sign on watertight meshes, winding
 number otherwise), the rest are set to +-band. Grids are
-cached as ``.npz`` in ``$TACTER_CACHE_DIR`` (default ``~/.cache/tacter/sdf``) under a key made
+cached as ``.npz`` in ``$TACTER_CACHE_DIR/sdf`` (default ``~/.cache/tacter/sdf``) under a key made
 of the mesh content hash and the grid parameters.
 """
 
@@ -19,11 +19,13 @@ import contextlib
 import hashlib
 import io
 import logging
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from tacter_ctrl.fileio import atomic_write
+from tacter_ctrl.fileio import cache_dir as _cache_dir
 
 SDF_VERSION = 1
 DEFAULT_SPACING = 0.25e-3
@@ -35,13 +37,113 @@ log = logging.getLogger(__name__)
 
 
 def cache_dir() -> Path:
-    """Distance-grid cache folder: ``$TACTER_CACHE_DIR`` or ``~/.cache/tacter/sdf``."""
-    env = os.environ.get("TACTER_CACHE_DIR")
-    return Path(env) if env else Path.home() / ".cache" / "tacter" / "sdf"
+    """Distance-grid cache folder: ``$TACTER_CACHE_DIR/sdf`` or ``~/.cache/tacter/sdf``
+    (the product's one cache rule, :func:`tacter_ctrl.fileio.cache_dir`)."""
+    return _cache_dir("sdf")
+
+
+class RegularGrid:
+    """Values on a regular 3-D grid and their trilinear interpolation: the one grid class of
+    the product (distance grids, the combined slack grid).
+
+    Subclasses provide ``origin`` ((3,) float, m, position of node (0, 0, 0)), ``spacing``
+    (float, m, the same on every axis) and ``values`` ((nx, ny, nz) float, node (i, j, k) at
+    ``origin + spacing * (i, j, k)``).
+    """
+
+    origin: np.ndarray
+    spacing: float
+    values: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Number of nodes per axis."""
+        return tuple(self.values.shape)
+
+    @property
+    def upper(self) -> np.ndarray:
+        """(3,) float, m: position of the last node."""
+        return self.origin + self.spacing * (np.array(self.values.shape) - 1)
+
+    @property
+    def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Node coordinates per axis, m (for e.g. ``casadi.interpolant``, with values
+        flattened in Fortran order)."""
+        return tuple(self.origin[a] + self.spacing * np.arange(self.values.shape[a])
+                     for a in range(3))
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """(n,) bool: which points (n, 3, m) lie inside the grid box."""
+        f = (np.asarray(points, float) - self.origin) / self.spacing
+        return np.all((f >= 0.0) & (f <= np.array(self.values.shape) - 1), axis=1)
+
+    def interpolate(self, points: np.ndarray, gradient: bool = False,
+                    outside: float | None = None):
+        """Trilinear interpolation of the grid.
+
+        Parameters
+        ----------
+        points : (n, 3) float, m, anatomy frame
+            Points outside the box are clamped to it (check :meth:`contains` first) unless
+            ``outside`` is given.
+        gradient : bool
+            Also return the gradient of the trilinear interpolant.
+        outside : float or None
+            Value (gradient 0) at points outside the box, instead of clamping.
+
+        Returns
+        -------
+        d : (n,) float, m
+        grad : (n, 3) float, only when ``gradient``
+        """
+        p = np.asarray(points, dtype=float)
+        if p.ndim != 2 or p.shape[1] != 3:
+            raise ValueError(f"points must have shape (n, 3), got {p.shape}")
+        shape = np.array(self.values.shape)
+        f = (p - self.origin) * (1.0 / self.spacing)
+        out_box = None
+        if outside is not None:
+            out_box = ~np.all((f >= 0.0) & (f <= shape - 1), axis=1)
+        np.clip(f, 0.0, shape - 1, out=f)
+        i0 = np.minimum(f.astype(np.intp), shape - 2)
+        t = f - i0
+        v = self.values
+        sx, sy = shape[1] * shape[2], shape[2]
+        base = i0[:, 0] * sx + i0[:, 1] * sy + i0[:, 2]
+        flat = v.reshape(-1)
+        c000 = flat[base]
+        c001 = flat[base + 1]
+        c010 = flat[base + sy]
+        c011 = flat[base + sy + 1]
+        c100 = flat[base + sx]
+        c101 = flat[base + sx + 1]
+        c110 = flat[base + sx + sy]
+        c111 = flat[base + sx + sy + 1]
+        tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
+        c00 = c000 + (c001 - c000) * tz
+        c01 = c010 + (c011 - c010) * tz
+        c10 = c100 + (c101 - c100) * tz
+        c11 = c110 + (c111 - c110) * tz
+        c0 = c00 + (c01 - c00) * ty
+        c1 = c10 + (c11 - c10) * ty
+        d = c0 + (c1 - c0) * tx
+        if out_box is not None and out_box.any():
+            d[out_box] = outside
+        if not gradient:
+            return d
+        gx = c1 - c0
+        gy = (c01 - c00) * (1 - tx) + (c11 - c10) * tx
+        gz0 = (c001 - c000) * (1 - ty) + (c011 - c010) * ty
+        gz1 = (c101 - c100) * (1 - ty) + (c111 - c110) * ty
+        gz = gz0 * (1 - tx) + gz1 * tx
+        grad = np.stack([gx, gy, gz], axis=1) * (1.0 / self.spacing)
+        if out_box is not None:
+            grad[out_box] = 0.0
+        return d, grad
 
 
 @dataclass(frozen=True, eq=False)
-class DistanceGrid:
+class DistanceGrid(RegularGrid):
     """Signed distance of one structure sampled on a regular grid.
 
     Attributes
@@ -67,81 +169,6 @@ class DistanceGrid:
     values: np.ndarray
     band: float
     positive_inside: bool
-
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        """Number of nodes per axis."""
-        return tuple(self.values.shape)
-
-    @property
-    def upper(self) -> np.ndarray:
-        """(3,) float, m: position of the last node."""
-        return self.origin + self.spacing * (np.array(self.values.shape) - 1)
-
-    @property
-    def axes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Node coordinates per axis, m (for e.g. ``casadi.interpolant``, with values
-        flattened in Fortran order)."""
-        return tuple(self.origin[a] + self.spacing * np.arange(self.values.shape[a])
-                     for a in range(3))
-
-    def contains(self, points: np.ndarray) -> np.ndarray:
-        """(n,) bool: which points (n, 3, m) lie inside the grid box."""
-        f = (np.asarray(points, float) - self.origin) / self.spacing
-        return np.all((f >= 0.0) & (f <= np.array(self.values.shape) - 1), axis=1)
-
-    def interpolate(self, points: np.ndarray, gradient: bool = False):
-        """Trilinear interpolation of the grid.
-
-        Parameters
-        ----------
-        points : (n, 3) float, m, anatomy frame
-            Points outside the box are clamped to it (check :meth:`contains` first).
-        gradient : bool
-            Also return the gradient of the trilinear interpolant.
-
-        Returns
-        -------
-        d : (n,) float, m
-        grad : (n, 3) float, only when ``gradient``
-        """
-        p = np.asarray(points, dtype=float)
-        if p.ndim != 2 or p.shape[1] != 3:
-            raise ValueError(f"points must have shape (n, 3), got {p.shape}")
-        shape = np.array(self.values.shape)
-        f = (p - self.origin) * (1.0 / self.spacing)
-        np.clip(f, 0.0, shape - 1, out=f)
-        i0 = np.minimum(f.astype(np.intp), shape - 2)
-        t = f - i0
-        v = self.values
-        sx, sy = shape[1] * shape[2], shape[2]
-        base = i0[:, 0] * sx + i0[:, 1] * sy + i0[:, 2]
-        flat = v.reshape(-1)
-        c000 = flat[base]
-        c001 = flat[base + 1]
-        c010 = flat[base + sy]
-        c011 = flat[base + sy + 1]
-        c100 = flat[base + sx]
-        c101 = flat[base + sx + 1]
-        c110 = flat[base + sx + sy]
-        c111 = flat[base + sx + sy + 1]
-        tx, ty, tz = t[:, 0], t[:, 1], t[:, 2]
-        c00 = c000 + (c001 - c000) * tz
-        c01 = c010 + (c011 - c010) * tz
-        c10 = c100 + (c101 - c100) * tz
-        c11 = c110 + (c111 - c110) * tz
-        c0 = c00 + (c01 - c00) * ty
-        c1 = c10 + (c11 - c10) * ty
-        d = c0 + (c1 - c0) * tx
-        if not gradient:
-            return d
-        gx = c1 - c0
-        gy = (c01 - c00) * (1 - tx) + (c11 - c10) * tx
-        gz0 = (c001 - c000) * (1 - ty) + (c011 - c010) * ty
-        gz1 = (c101 - c100) * (1 - ty) + (c111 - c110) * ty
-        gz = gz0 * (1 - tx) + gz1 * tx
-        grad = np.stack([gx, gy, gz], axis=1) * (1.0 / self.spacing)
-        return d, grad
 
 
 def exact_signed_distance(vertices: np.ndarray, faces: np.ndarray,
@@ -302,13 +329,11 @@ def cached_grid(name: str, vertices: np.ndarray, faces: np.ndarray, content_hash
             return grid, True
         grid = build_grid(name, vertices, faces, lo, hi, positive_inside=positive_inside,
                           spacing=spacing, band=band)
-        from tacter_ctrl.anatomy.io_mesh import atomic_write_bytes
-
         buf = io.BytesIO()
         np.savez(buf, origin=grid.origin, spacing=grid.spacing, values=grid.values,
                  band=grid.band, positive_inside=grid.positive_inside)
         try:
-            atomic_write_bytes(path, buf.getvalue())
+            atomic_write(path, buf.getvalue(), durable=False)  # a cache: rebuilt if lost
         except OSError as exc:
             log.info("distance-grid cache %s not written (%s): kept in memory only", path, exc)
     return grid, False
@@ -333,7 +358,7 @@ def _entry_lock(folder: Path, key: str):
     """Exclusive advisory lock on one cache entry (no lock when the folder is read-only)."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        fh = open(folder / f"{key}.lock", "a+b")  # noqa: SIM115 (held across the yield)
+        fh = open(folder / f"{key}.lock", "a+b")
     except OSError:
         yield
         return

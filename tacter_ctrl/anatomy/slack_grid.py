@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from tacter_ctrl.anatomy.sdf import RegularGrid
+
 __all__ = ["SLACK_SPACING", "SlackGrid"]
 
 #: Combined-grid spacing, m.
 SLACK_SPACING = 0.5e-3
 
 
-class SlackGrid:
+class SlackGrid(RegularGrid):
     """Combined margin slack (without the body radius) on one regular grid.
 
     Parameters
@@ -34,24 +36,24 @@ class SlackGrid:
         self.origin = region[0]
         self.spacing = float(spacing)
         shape = np.floor((region[1] - region[0]) / spacing).astype(int) + 1
-        self.shape = tuple(int(s) for s in shape)
+        dims = tuple(int(n) for n in shape)
         axes = [self.origin[a] + spacing * np.arange(shape[a]) for a in range(3)]
         band = field.band
-        free = np.full(self.shape, -np.inf, np.float32)
-        solid = np.full(self.shape, np.inf, np.float32)
+        free = np.full(dims, -np.inf, np.float32)
+        solid = np.full(dims, np.inf, np.float32)
         have_free = False
         for s in sc.structures:
             if s.role not in ("free_space", "wall", "critical"):
                 continue
             g = field.grids.get(s.name)
             sat = (-band if s.positive_inside else band) - s.margin
-            vals = np.full(self.shape, sat, np.float32)
+            vals = np.full(dims, sat, np.float32)
             if g is not None:
                 sl = []
                 for a in range(3):
                     i0 = int(np.ceil((g.origin[a] - self.origin[a]) / spacing - 1e-9))
                     i1 = int(np.floor((g.upper[a] - self.origin[a]) / spacing + 1e-9))
-                    sl.append(slice(max(i0, 0), min(i1, self.shape[a] - 1) + 1))
+                    sl.append(slice(max(i0, 0), min(i1, dims[a] - 1) + 1))
                 sub = np.meshgrid(axes[0][sl[0]], axes[1][sl[1]], axes[2][sl[2]], indexing="ij")
                 pts = np.stack([c.ravel() for c in sub], 1)
                 if len(pts):
@@ -67,27 +69,6 @@ class SlackGrid:
         self.values = np.minimum(free, solid).astype(np.float32)
         self.outside = -float(band)
 
-    def contains(self, points: np.ndarray) -> np.ndarray:
-        """(n,) bool: anatomy points (n, 3) m inside the grid (the clearance region)."""
-        f = (np.asarray(points, dtype=float) - self.origin) / self.spacing
-        return np.all((f >= 0) & (f <= np.array(self.shape) - 1), axis=1)
-
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """(n,) slack (m, radius not subtracted) at anatomy points (n, 3); outside: -band."""
-        f = (points - self.origin) / self.spacing
-        shape = np.array(self.shape)
-        inside = np.all((f >= 0) & (f <= shape - 1), axis=1)
-        f = np.clip(f, 0, shape - 1 - 1e-9)
-        i = np.floor(f).astype(np.intp)
-        w = f - i
-        v = self.values
-        x, y, z = i[:, 0], i[:, 1], i[:, 2]
-        wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
-        c00 = v[x, y, z] * (1 - wx) + v[x + 1, y, z] * wx
-        c01 = v[x, y, z + 1] * (1 - wx) + v[x + 1, y, z + 1] * wx
-        c10 = v[x, y + 1, z] * (1 - wx) + v[x + 1, y + 1, z] * wx
-        c11 = v[x, y + 1, z + 1] * (1 - wx) + v[x + 1, y + 1, z + 1] * wx
-        c0 = c00 * (1 - wy) + c10 * wy
-        c1 = c01 * (1 - wy) + c11 * wy
-        out = c0 * (1 - wz) + c1 * wz
-        return np.where(inside, out, self.outside)
+        return self.interpolate(points, outside=self.outside)

@@ -87,15 +87,6 @@ def trajectory_from_strokes(model, t, strokes, translation, base_insertion=None,
                             tendon_names=tuple(names))
 
 
-def _stroke_at_tension(model, translation: float, tendon: str, tension: float,
-                       outer_tension: float) -> float:
-    inner = model.robot.tubes[-1].name
-    act = model.actuation(tensions={tendon: tension, "outer": outer_tension},
-                          translations={inner: translation})
-    fk = model.solve(act, nodes=False)
-    return float(fk.tendon_strokes[model.robot.tendon_names.index(tendon)])
-
-
 def paper_configurations(model, n_poses: int = 30, duration: float = 6.0,
                          tension_cap: float = 5.0, outer_bent_tension: float = 4.0,
                          max_inner_stroke: float = 3.8e-3, min_stroke: float = -3.9e-3

@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from tacter_ctrl.experiments.errors import CalibrationError
+from tacter_ctrl.fileio import atomic_write
 from tacter_ctrl.robot import Robot
 
 STEPS_SUFFIX = "_steps.json"
@@ -134,23 +133,7 @@ class SeriesStop:
                    d["tension_n"], d["reason"], d["steps"])
 
 
-def write_atomic(path: str | Path, text: str | bytes) -> Path:
-    """Write a file atomically (temporary file in the same folder, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    data = text.encode() if isinstance(text, str) else text
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+write_atomic = atomic_write  # the product's one atomic writer (tacter_ctrl.fileio)
 
 
 def steps_path(log: str | Path) -> Path:

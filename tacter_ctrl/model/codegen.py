@@ -12,6 +12,7 @@ Cache directory: ``$TACTER_CACHE_DIR/casadi`` (default ``~/.cache/tacter/casadi`
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import shutil
 import subprocess
@@ -20,15 +21,18 @@ from pathlib import Path
 
 import casadi as ca
 
+from tacter_ctrl.fileio import atomic_output
+from tacter_ctrl.fileio import cache_dir as _cache_dir
+
+log = logging.getLogger(__name__)
+
 #: -O1 compiles the large derivative code about twice as fast as -O2 for the same run time.
 _COMPILER_FLAGS = ["-O1", "-fPIC", "-shared"]
 
 
 def cache_dir() -> Path:
-    """Directory holding compiled model libraries."""
-    root = os.environ.get("TACTER_CACHE_DIR")
-    base = Path(root) if root else Path.home() / ".cache" / "tacter"
-    return base / "casadi"
+    """Directory holding compiled model libraries (:func:`tacter_ctrl.fileio.cache_dir`)."""
+    return _cache_dir("casadi")
 
 
 def compiler() -> str | None:
@@ -59,10 +63,12 @@ class Compilation:
         if not self.library.is_file():
             self._part = self._tmp / "lib.so"
             try:
+                self._stderr = open(self._tmp / "cc.log", "wb")
                 self._proc = subprocess.Popen(
                     [cc, *_COMPILER_FLAGS, str(src), "-o", str(self._part), "-lm"],
-                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-            except OSError:
+                    stdout=subprocess.DEVNULL, stderr=self._stderr)
+            except OSError as exc:
+                log.warning("model code not compiled (%s): the interpreted functions serve", exc)
                 self.failed = True
 
     def poll(self, wait: bool = False) -> dict[str, ca.Function] | None:
@@ -75,16 +81,20 @@ class Compilation:
             if self._proc.poll() is None:
                 return None
             ok = self._proc.returncode == 0
+            code = self._proc.returncode
             self._proc = None
+            self._stderr.close()
             if not ok:
+                err = (self._tmp / "cc.log").read_text(errors="replace").strip()
+                log.warning("compiling the model code failed (exit %s); the interpreted "
+                            "functions serve. Compiler said: %s", code, err[-2000:] or "nothing")
                 self.failed = True
                 return None
             try:
-                self.library.parent.mkdir(parents=True, exist_ok=True)
-                tmp = self.library.with_name(f".{self.library.name}.{os.getpid()}")
-                shutil.copyfile(self._part, tmp)
-                os.replace(tmp, self.library)  # atomic: readers never see half a library
-            except OSError:
+                with atomic_output(self.library, durable=False) as tmp:  # never half a library
+                    shutil.copyfile(self._part, tmp)
+            except OSError as exc:
+                log.warning("compiled model code not cached at %s (%s)", self.library, exc)
                 self.failed = True
                 return None
         shutil.rmtree(self._tmp, ignore_errors=True)

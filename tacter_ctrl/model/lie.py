@@ -36,18 +36,6 @@ def exp_coefficients(th2: np.ndarray):
     return a, b, c
 
 
-def se3_exp(v: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exponential of body twists. v, u : (..., 3) -> R : (..., 3, 3), p : (..., 3)."""
-    th2 = np.sum(u * u, axis=-1)
-    a, b, c = exp_coefficients(th2)
-    k = skew(u)
-    k2 = k @ k
-    eye = np.eye(3)
-    rot = eye + a[..., None, None] * k + b[..., None, None] * k2
-    vmat = eye + b[..., None, None] * k + c[..., None, None] * k2
-    return rot, np.einsum("...ij,...j->...i", vmat, v)
-
-
 def se3_exp_one(v, u) -> tuple[np.ndarray, np.ndarray]:
     """Exponential of one body twist with scalar math (fast for a single 3-vector pair)."""
     ux, uy, uz = float(u[0]), float(u[1]), float(u[2])
