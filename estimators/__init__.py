@@ -1,1 +1,2 @@
-"""estimators package (filled by its issue)."""
+"""Kalman filtering of the encoder, tension-sensor and EM-tracker streams behind the
+product's own estimator interface."""

@@ -1,1 +1,2 @@
-"""planners package (filled by its issue)."""
+"""OMPL planning of actuation sequences through anatomy, post-processing, time
+parameterisation, plan reports, and batch feasibility studies (``planners.feasibility``)."""

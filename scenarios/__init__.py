@@ -1,1 +1,2 @@
-"""scenarios package (filled by its issue)."""
+"""Shipped data: robot files (``scenarios/robots``) and anatomy phantoms
+(``scenarios/phantoms``), installed with the package."""

@@ -55,6 +55,14 @@ def rig_cfg(robot):
 
 
 @pytest.fixture(scope="session")
+def paper_plans(model):
+    """The paper's twelve validation configurations as plans (``paper_configurations``)."""
+    from tacter_ctrl.control.trajectories import paper_configurations
+
+    return paper_configurations(model)
+
+
+@pytest.fixture(scope="session")
 def sdf_cache():
     """The session's one cache folder (distance grids), the same the product code uses."""
     from tacter_ctrl.anatomy.sdf import cache_dir

@@ -135,3 +135,20 @@ def test_field_roles_filter(tmp_path):
     sc = load_scenario(shipped_scenario("typical"))
     f = ClearanceField.build(sc, cache=tmp_path, roles=("critical",))
     assert f.grids["nasal_cavity"] is None and f.grids["pituitary"] is not None
+
+
+def test_inside_mesh_on_lines_through_vertices_and_edges():
+    """The one point-in-mesh rule against the analytic box, with points on lines through the
+    box's vertices and edges (where ray casting double-counts) and on both sides of faces."""
+    import trimesh
+
+    from tacter_ctrl.anatomy.sdf import inside_mesh
+
+    m = trimesh.creation.box(extents=(2.0, 2.0, 2.0))       # [-1, 1]^3
+    ticks = np.array([-1.5, -1.0 + 1e-6, -0.5, 0.0, 0.5, 1.0 - 1e-6, 1.5])
+    pts = np.stack(np.meshgrid(ticks, ticks, ticks, indexing="ij"), -1).reshape(-1, 3)
+    expect = np.all(np.abs(pts) < 1.0, axis=1)
+    got = inside_mesh(m.vertices, m.faces, pts)
+    np.testing.assert_array_equal(got, expect)
+    with pytest.raises(ValueError, match=r"\(n, 3\)"):
+        inside_mesh(m.vertices, m.faces, np.zeros(3))

@@ -7,9 +7,6 @@ import sys
 import numpy as np
 import pytest
 
-from tacter_ctrl.model import TactModel
-from tacter_ctrl.robot_file import load_robot
-
 
 def fk_json(*args):
     proc = subprocess.run([sys.executable, "-m", "tacter_ctrl.cli.main", "fk", "--json", *args],
@@ -17,13 +14,12 @@ def fk_json(*args):
     return json.loads(proc.stdout)
 
 
-def test_json_keys_and_units():
+def test_json_keys_and_units(model):
     out = fk_json("--tension", "outer=3", "--tension", "inner_left=1", "--translation",
                   "inner=15")
     for key in ("tip_position_mm", "tip_rotation", "backbone_mm", "tensions_n",
                 "tendon_strokes_mm", "converged", "iterations", "solve_time_ms"):
         assert key in out
-    model = TactModel(load_robot())
     fk = model.solve(model.actuation({"outer": 3.0, "inner_left": 1.0}, {"inner": 0.015}))
     assert np.allclose(out["tip_position_mm"], fk.tip_position * 1e3, atol=1e-5)
     assert out["tensions_n"] == {"outer": 3.0, "inner_left": 1.0, "inner_right": 0.0}

@@ -10,22 +10,14 @@ from tolerances_ctrl import (
     OPEN_LOOP_MEAN_RANGE_M,
 )
 
-from hardware.rig_config import rig_config
 from hardware.sim_rig import SimulatedRig
 from hardware.sim_tracker import SimulatedTracker
 from tacter_ctrl.control.executor import ExecutionError, execute_plan, plan_axis_targets
-from tacter_ctrl.control.trajectories import paper_configurations
 
 
 @pytest.fixture(scope="module")
-def env():
-    from tacter_ctrl.model import TactModel
-    from tacter_ctrl.robot_file import load_robot
-
-    robot = load_robot(None)
-    model = TactModel(robot)
-    plans = paper_configurations(model)
-    return robot, model, rig_config(robot), plans
+def env(robot, model, rig_cfg, paper_plans):
+    return robot, model, rig_cfg, paper_plans
 
 
 def _rig(robot, cfg, plan, seed=0):

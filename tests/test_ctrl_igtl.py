@@ -11,7 +11,6 @@ pyigtl = pytest.importorskip("pyigtl")
 
 from tolerances_ctrl import IGTL_POINT_M  # noqa: E402
 
-from hardware.rig_config import rig_config  # noqa: E402
 from hardware.sim_rig import SimulatedRig  # noqa: E402
 from hardware.sim_tracker import SimulatedTracker  # noqa: E402
 from tacter_ctrl.control.igtl_bridge import IGTLBridge, IGTLError  # noqa: E402
@@ -34,13 +33,8 @@ def _until(cond, session, timeout=8.0):
     return False
 
 
-def test_loopback_tip_stream_and_target_point():
-    from tacter_ctrl.model import TactModel
-    from tacter_ctrl.robot_file import load_robot
-
-    robot = load_robot(None)
-    model = TactModel(robot)
-    cfg = rig_config(robot)
+def test_loopback_tip_stream_and_target_point(robot, model, rig_cfg):
+    cfg = rig_cfg
     start = dict.fromkeys(cfg.axis_names, 0.0)
     start["inner_translation"] = 20e-3
     start["inner_left"] = 1.5e-3

@@ -10,26 +10,18 @@ import pytest
 from tolerances_ctrl import RETIME_PREDICTED_M, SLACK_TRACK_M
 
 from estimators.tip_model import TipKinematics
-from hardware.rig_config import rig_config
 from tacter_ctrl.control.controller import TipController
 from tacter_ctrl.control.executor import plan_axis_targets
 from tacter_ctrl.control.reconfigure import RollScheduler
-from tacter_ctrl.control.trajectories import paper_configurations
 
 #: off-plane model error of the simulated true robot at the start of an R trajectory (m)
 BIAS = np.array([-1.0e-3, -1.49e-3, 0.45e-3])
 
 
 @pytest.fixture(scope="module")
-def env():
-    from tacter_ctrl.model import TactModel
-    from tacter_ctrl.robot_file import load_robot
-
-    robot = load_robot(None)
-    model = TactModel(robot)
-    cfg = rig_config(robot)
-    kin = TipKinematics.from_rig_config(model, cfg)
-    return model, cfg, kin, paper_configurations(model)
+def env(model, rig_cfg, paper_plans):
+    kin = TipKinematics.from_rig_config(model, rig_cfg)
+    return model, rig_cfg, kin, paper_plans
 
 
 def _sched(env, name, local=True):

@@ -18,7 +18,6 @@ from tolerances_ctrl import (
     TELEOP_HOLD_DRIFT_M,
 )
 
-from hardware.rig_config import rig_config
 from hardware.sim_rig import SimulatedRig
 from hardware.sim_tracker import SimulatedTracker
 from tacter_ctrl.control.teleop import (
@@ -33,12 +32,8 @@ from tacter_ctrl.errors import InputError
 
 
 @pytest.fixture(scope="module")
-def env():
-    from tacter_ctrl.model import TactModel
-    from tacter_ctrl.robot_file import load_robot
-
-    robot = load_robot(None)
-    return robot, TactModel(robot), rig_config(robot)
+def env(robot, model, rig_cfg):
+    return robot, model, rig_cfg
 
 
 def _start(cfg):

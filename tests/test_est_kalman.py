@@ -23,12 +23,8 @@ def setup(robot_and_model):
 
 
 @pytest.fixture(scope="module")
-def robot_and_model():
-    from tacter_ctrl.model import TactModel
-    from tacter_ctrl.robot_file import load_robot
-
-    robot = load_robot(None)
-    return robot, TactModel(robot)
+def robot_and_model(robot, model):
+    return robot, model
 
 
 def _run_synthetic(est, a, rng, n_em=120, bias0=None, outliers=()):

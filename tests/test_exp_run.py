@@ -21,10 +21,15 @@ def robot():
     return load_robot(None)
 
 
-@pytest.fixture(scope="module")
-def run_dir(tmp_path_factory):
+@pytest.fixture(scope="module", params=[
+    pytest.param(12, id="12-steps", marks=pytest.mark.integration),
+    pytest.param(15, id="paper-15-steps", marks=[pytest.mark.integration, pytest.mark.slow])])
+def run_dir(request, tmp_path_factory):
+    """The protocol through the CLI: 12 steps to the maximum stroke in the default run (the
+    same stops, 20 % fewer poses), the paper's 15 under -m slow."""
     out = tmp_path_factory.mktemp("paper13")
     rc = main(["experiment", "--protocol", "paper13", "--rig", "sim", "--sim-dt-ms", "10",
+               "--steps", str(request.param),
                "--sim-ideal-sensors", "--seed", "5", "-o", str(out)])
     assert rc == 0
     return out

@@ -8,7 +8,7 @@ import os
 import time
 
 import pytest
-from tolerances_feas import FAULT_TIMEOUT, HANG_TIMEOUT, TIME_LIMIT
+from tolerances_feas import FAULT_TIMEOUT, HANG_TIMEOUT, POOL_FAULT_TIMEOUT, TIME_LIMIT
 
 from planners.feasibility import (
     InlineBackend,
@@ -108,7 +108,7 @@ def _pool_study(tmp_path, query_fn, timeout):
 
 
 def test_raise_hang_and_crash_on_the_process_pool(tmp_path):
-    _pool_study(tmp_path, faulty_query, FAULT_TIMEOUT)
+    _pool_study(tmp_path, faulty_query, POOL_FAULT_TIMEOUT)
 
 
 @pytest.mark.slow

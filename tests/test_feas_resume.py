@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 from tolerances_feas import SINUS_BOX, TIME_LIMIT
 
 from planners.feasibility import ResultStore, StudySpec, run_study
@@ -24,10 +25,9 @@ def _count(path) -> int:
         return 0
 
 
-def test_kill_midway_then_resume(tmp_path):
-    targets = ("all", SINUS_BOX)
+def _kill_and_resume(tmp_path, targets, kill_after):
     cmd = [sys.executable, "-m", "tacter_ctrl.cli.main", "feasibility", "--scenarios",
-           "typical", "--targets", targets[0], "--targets", targets[1], "--workers", "1",
+           "typical", *[a for t in targets for a in ("--targets", t)], "--workers", "1",
            "--time-limit", str(TIME_LIMIT), "--timeout", "90", "--no-report", "--quiet",
            "-o", str(tmp_path)]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
@@ -36,7 +36,7 @@ def test_kill_midway_then_resume(tmp_path):
     t0 = time.time()
     try:
         while time.time() - t0 < 180 and proc.poll() is None:
-            if db.is_file() and _count(db) >= 2:
+            if db.is_file() and _count(db) >= kill_after:
                 break
             time.sleep(0.1)
     finally:
@@ -53,7 +53,7 @@ def test_kill_midway_then_resume(tmp_path):
     with ResultStore(tmp_path, readonly=True) as st:
         before = st.raw_rows()
     done = len({r[1] for r in before})
-    assert 2 <= done < n, f"kill came too late ({done} of {n} finished)"
+    assert kill_after <= done < n, f"kill came too late ({done} of {n} finished)"
     s = run_study(spec, tmp_path, workers=1, progress=False, report=False)
     assert (s.skipped, s.ran) == (done, n - done)
     with ResultStore(tmp_path, readonly=True) as st:
@@ -63,3 +63,13 @@ def test_kill_midway_then_resume(tmp_path):
     assert len(after) == n and len(res) == n      # each remaining query exactly once
     assert {r.status for r in res} == {"ok"}
     assert len({r[2] for r in after[len(before):]}) == 1   # all by the second run
+
+
+def test_kill_midway_then_resume(tmp_path):
+    """Three queries (the unreachable one is quick), killed after the first."""
+    _kill_and_resume(tmp_path, ("prepontine_cistern,sphenoid_ostium,sellar_face",), 1)
+
+
+@pytest.mark.slow
+def test_kill_midway_then_resume_six_queries(tmp_path):
+    _kill_and_resume(tmp_path, ("all", SINUS_BOX), 2)

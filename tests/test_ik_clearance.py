@@ -16,17 +16,13 @@ from tacter_ctrl.ik import (
     field_from_grid,
     sphere_grid,
 )
-from tacter_ctrl.model import TactModel
-from tacter_ctrl.robot_file import load_robot
 
 RADIUS = 0.003
 MARGIN = 0.001
 
 
 @pytest.fixture(scope="module")
-def setup():
-    robot = load_robot()
-    model = TactModel(robot)
+def setup(robot, model):
     return robot, model, IKSolver(model)
 
 

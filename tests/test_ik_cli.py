@@ -7,15 +7,12 @@ import numpy as np
 import pytest
 
 from tacter_ctrl.cli.main import main
-from tacter_ctrl.model import TactModel
-from tacter_ctrl.robot_file import load_robot
 
 KEYS = {"reachable", "tip_error_mm", "tip_position_mm", "tensions_n", "translations_mm",
         "rotations_deg", "base_insertion_mm", "base_roll_deg", "solve_time_ms", "iterations"}
 
 
-def test_ik_json_round_trip(capsys):
-    model = TactModel(load_robot())
+def test_ik_json_round_trip(capsys, model):
     act = model.actuation(tensions={"outer": 3.0, "inner_right": 2.0},
                           translations={"inner": 0.02}, base_roll=0.8)
     tip = model.solve(act, nodes=False).tip_position * 1e3

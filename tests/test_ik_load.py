@@ -5,16 +5,12 @@ import pytest
 from tolerances_ik import LIMIT_REL, ROUND_TRIP_M
 
 from tacter_ctrl.ik import IKProblem, IKSolver
-from tacter_ctrl.model import TactModel
-from tacter_ctrl.robot_file import load_robot
 
 FORCE = np.array([0.0, 0.05, -0.02])  # N, base frame
 
 
 @pytest.fixture(scope="module")
-def setup():
-    robot = load_robot()
-    model = TactModel(robot)
+def setup(robot, model):
     return robot, model, IKSolver(model)
 
 

@@ -8,7 +8,6 @@ import pytest
 from tacter_ctrl.errors import InputError
 from tacter_ctrl.ik import IKProblem, IKSolver, coordinates, tendon_pairs
 from tacter_ctrl.ik.problem import resolve
-from tacter_ctrl.model import TactModel
 from tacter_ctrl.robot_file import load_robot
 
 TARGET = np.array([0.005, 0.0, 0.045])
@@ -20,8 +19,8 @@ def robot():
 
 
 @pytest.fixture(scope="module")
-def solver(robot):
-    return IKSolver(TactModel(robot))
+def solver(model):
+    return IKSolver(model)
 
 
 @pytest.mark.parametrize("target, match", [

@@ -8,14 +8,10 @@ from tolerances_ik import REDUNDANCY_COST_ABS, ROUND_TRIP_M
 
 from tacter_ctrl.ik import IKProblem, IKSolver
 from tacter_ctrl.ik.workspace import random_configurations
-from tacter_ctrl.model import TactModel
-from tacter_ctrl.robot_file import load_robot
 
 
 @pytest.fixture(scope="module")
-def setup():
-    robot = load_robot()
-    model = TactModel(robot)
+def setup(robot, model):
     return robot, model, IKSolver(model)
 
 

@@ -7,8 +7,6 @@ import pytest
 from tolerances_ik import LIMIT_REL, ROUND_TRIP_M, ROUND_TRIP_SUCCESS
 
 from tacter_ctrl.ik import IKProblem, IKSolver
-from tacter_ctrl.model import TactModel
-from tacter_ctrl.robot_file import load_robot
 
 N_TARGETS = 200
 
@@ -49,9 +47,7 @@ def check_limits(robot, res):
 
 
 @pytest.fixture(scope="module")
-def setup():
-    robot = load_robot()
-    model = TactModel(robot)
+def setup(robot, model):
     return robot, model, IKSolver(model)
 
 

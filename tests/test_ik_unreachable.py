@@ -9,8 +9,6 @@ from tolerances_ik import CLOSEST_VS_SAMPLES_M, LIMIT_REL
 
 from tacter_ctrl.ik import IKProblem, IKSolver
 from tacter_ctrl.ik.workspace import sample_workspace
-from tacter_ctrl.model import TactModel
-from tacter_ctrl.robot_file import load_robot
 
 TARGETS_MM = {
     "behind the base": (0.0, 0.0, -20.0),
@@ -23,9 +21,7 @@ TARGETS_MM = {
 
 
 @pytest.fixture(scope="module")
-def setup():
-    robot = load_robot()
-    model = TactModel(robot)
+def setup(robot, model):
     samples = sample_workspace(model, n=60000, seed=11)
     return robot, model, IKSolver(model), samples
 

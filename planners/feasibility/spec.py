@@ -309,14 +309,10 @@ def _floats(text: str, n: int, spec: str) -> list[float]:
 
 
 def _inside(structure, pts: np.ndarray) -> np.ndarray:
-    """(k,) bool: points strictly inside a closed structure mesh (generalised winding number:
-    robust for points on grid lines through vertices, unlike ray casting)."""
-    import igl
+    """(k,) bool: points strictly inside a closed structure mesh."""
+    from tacter_ctrl.anatomy.sdf import inside_mesh
 
-    V = np.ascontiguousarray(structure.vertices, dtype=np.float64)
-    F = np.ascontiguousarray(structure.faces, dtype=np.int64)
-    w = np.asarray(igl.winding_number(V, F, np.ascontiguousarray(pts, dtype=np.float64)))
-    return np.abs(w.ravel()) > 0.5
+    return inside_mesh(structure.vertices, structure.faces, pts)
 
 
 def grid_points(scenario, spec: str) -> np.ndarray:

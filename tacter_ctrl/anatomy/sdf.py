@@ -215,8 +215,32 @@ def _is_watertight(vertices: np.ndarray, faces: np.ndarray) -> bool:
     """Closed, edge-manifold and consistently wound (every directed edge once, reversed once)."""
     import trimesh
 
-    return bool(trimesh.Trimesh(vertices, faces, process=False).is_winding_consistent
-                and trimesh.Trimesh(vertices, faces, process=False).is_watertight)
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    return bool(mesh.is_watertight and mesh.is_winding_consistent)
+
+
+def inside_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(n,) bool: points strictly inside a closed mesh: the product's one point-in-mesh rule.
+
+    The generalised winding number (libigl; trimesh's ray test without it) is robust for
+    points on grid lines through vertices and edges, where ray casting double-counts.
+
+    Parameters
+    ----------
+    vertices : (v, 3) float, m;  faces : (f, 3) int;  points : (n, 3) float, m
+    """
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"points must have shape (n, 3), got {p.shape}")
+    try:
+        import igl
+    except ImportError:  # optional accelerator
+        import trimesh
+
+        return np.asarray(trimesh.Trimesh(vertices, faces, process=False).contains(p), bool)
+    v = np.ascontiguousarray(vertices, dtype=np.float64)
+    f = np.ascontiguousarray(faces, dtype=np.int64)
+    return np.abs(np.asarray(igl.winding_number(v, f, p)).ravel()) > 0.5
 
 
 def grid_box(lo: np.ndarray, hi: np.ndarray, spacing: float) -> tuple[np.ndarray, tuple]:
