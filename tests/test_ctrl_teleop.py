@@ -145,6 +145,7 @@ def test_teleop_needs_a_tracker(env):
         TeleopSession(rig, model, None)
 
 
+@pytest.mark.integration
 def test_terminal_ui_under_a_pty(tmp_path):
     """``tacter teleop`` draws its curses UI on a pseudo-terminal, takes keys, quits on q."""
     env_vars = dict(os.environ, TACTER_CODEGEN="0", TERM="xterm", LINES="30", COLUMNS="110")
@@ -180,6 +181,7 @@ def test_terminal_ui_under_a_pty(tmp_path):
     assert "teleop ended" in text
 
 
+@pytest.mark.integration
 def test_cli_headless_script(tmp_path):
     f = tmp_path / "s.json"
     f.write_text(json.dumps([{"t0_s": 0, "t1_s": 0.6, "velocity_mm_s": [1, 0, 0]},
