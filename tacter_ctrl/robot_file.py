@@ -31,12 +31,11 @@ Schema (keys other programs rely on; unknown keys are refused so typos surface):
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+from contextlib import contextmanager
 from importlib import resources
 from pathlib import Path
 from typing import Any
-
-import yaml
 
 from tacter_ctrl.errors import RobotFileError
 from tacter_ctrl.robot import Robot, Tendon, Tube
@@ -48,6 +47,7 @@ from tacter_ctrl.sections import (
     SpineRods,
     TubeSection,
 )
+from tacter_ctrl.yaml_io import Fields, load_yaml_file
 
 MM = 1e-3
 GPA = 1e9
@@ -58,6 +58,12 @@ TENDON_DEFAULTS = {
     "youngs_modulus_gpa": 75.0,  # nitinol wire, austenite (assumption)
     "max_tension_n": 7.7,  # 15 N FSS-SMT sensor through the pulley unit: 0.515 * 15 N
 }
+
+#: Stiffest material there is (diamond, about 1.05-1.2 TPa): any modulus above is a typo (a
+#: value in Pa or MPa written as GPa) and would overflow the stiffness matrices.
+MAX_MODULUS_GPA = 1200.0
+_MODULUS = {"positive": True, "hi": MAX_MODULUS_GPA, "unit": "GPa",
+            "why": "no material is stiffer than diamond; nitinol is 40-84 GPa, steel 200 GPa"}
 
 _SECTION_KEYS = {
     "notched_tube": ({"outer_radius_mm", "inner_radius_mm", "notch_depth_mm"},
@@ -86,6 +92,10 @@ def default_robot_path() -> Path:
 def load_robot(path: str | Path | None = None) -> Robot:
     """Load and validate a robot file (default: the shipped TACTER).
 
+    The file is read by the safe reader (:func:`tacter_ctrl.yaml_io.load_yaml_file`: text
+    only, no aliases, bounded nesting); a ``rig:`` block is checked by the rig checks in force
+    (:func:`rig_checks`; the CLI installs the hardware layer's parser).
+
     Raises
     ------
     RobotFileError
@@ -94,76 +104,44 @@ def load_robot(path: str | Path | None = None) -> Robot:
     path = default_robot_path() if path is None else Path(path)
     if not path.is_file():
         raise RobotFileError(str(path), "", "file not found; pass --robot with an existing file")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise RobotFileError(str(path), "", f"not valid YAML: {exc}") from None
+    data = load_yaml_file(path, RobotFileError, what="robot file")
     return robot_from_dict(data, source=str(path))
 
 
-class _Checker:
+#: Checks run on every robot built from a file or dict that has a ``rig:`` block. This layer
+#: cannot parse the block (the hardware layer does); an upper layer installs its parser with
+#: :func:`rig_checks` so a bad rig value is refused when the file is loaded.
+_RIG_CHECKS: list[Callable[[Robot], None]] = []
+
+
+@contextmanager
+def rig_checks(*checks: Callable[[Robot], None]):
+    """Run ``checks`` on every robot with a ``rig:`` block loaded inside the ``with`` block.
+
+    Each check raises a :class:`~tacter_ctrl.errors.TacterError` naming the key (e.g.
+    ``hardware.rig_config.rig_config``). Used by the CLI so that every command refuses a bad
+    rig block at load, also commands that never drive a rig.
+    """
+    _RIG_CHECKS.extend(checks)
+    try:
+        yield
+    finally:
+        for c in checks:
+            _RIG_CHECKS.remove(c)
+
+
+class _Checker(Fields):
     """Field-aware reader of one mapping, raising RobotFileError with the dotted path."""
 
     def __init__(self, source: str, where: str, data: Any, keys: tuple[set, set]):
-        self.source, self.where = source, where
-        if not isinstance(data, Mapping):
-            self.fail("", f"expected a mapping, got {type(data).__name__}")
-        required, optional = keys
-        missing = sorted(required - set(data))
-        if missing:
-            self.fail(missing[0], "required key is missing")
-        unknown = sorted(set(data) - required - optional)
-        if unknown:
-            allowed = ", ".join(sorted(required | optional))
-            self.fail(unknown[0], f"unknown key; allowed here: {allowed}")
-        self.data = data
-
-    def path(self, key: str) -> str:
-        if not key:
-            return self.where
-        return f"{self.where}.{key}" if self.where else key
-
-    def fail(self, key: str, problem: str):
-        raise RobotFileError(self.source, self.path(key), problem)
-
-    def number(self, key: str, default: float | None = None, *, positive: bool = False,
-               nonnegative: bool = False) -> float:
-        value = self.data.get(key, default)
-        if value is None:
-            self.fail(key, "required key is missing")
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            self.fail(key, f"expected a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            self.fail(key, f"must be finite, got {value}")
-        if positive and value <= 0:
-            self.fail(key, f"must be > 0, got {value:g}")
-        if nonnegative and value < 0:
-            self.fail(key, f"must be >= 0, got {value:g}")
-        return value
-
-    def pair(self, key: str, default: tuple[float, float]) -> tuple[float, float]:
-        value = self.data.get(key, default)
-        if (not isinstance(value, list | tuple) or len(value) != 2
-                or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)):
-            self.fail(key, f"expected [min, max] numbers, got {value!r}")
-        lo, hi = float(value[0]), float(value[1])
-        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-            self.fail(key, f"expected finite [min, max] with min <= max, got {value!r}")
-        return lo, hi
-
-    def string(self, key: str) -> str:
-        value = self.data.get(key)
-        if not isinstance(value, str) or not value.strip():
-            self.fail(key, f"expected a non-empty name, got {value!r}")
-        return value
+        super().__init__(source, where, data, keys[0], keys[1], error=RobotFileError)
 
 
 def _section(source: str, where: str, data: Any) -> Section:
     if not isinstance(data, Mapping) or "type" not in data:
         raise RobotFileError(source, where, "expected a mapping with a 'type' key")
     kind = data["type"]
-    if kind not in _SECTION_KEYS:
+    if not isinstance(kind, str) or kind not in _SECTION_KEYS:
         known = ", ".join(_SECTION_KEYS)
         raise RobotFileError(source, f"{where}.type", f"unknown section type {kind!r}; "
                              f"use one of: {known}")
@@ -238,7 +216,7 @@ def _tendon(source: str, where: str, data: Any, tube_length: float, section: Sec
     return Tendon(
         name=name, offset=offset, angle=angle, end=end, radius=radius,
         youngs_modulus=c.number("youngs_modulus_gpa", TENDON_DEFAULTS["youngs_modulus_gpa"],
-                                positive=True) * GPA,
+                                **_MODULUS) * GPA,
         free_length=c.number("free_length_mm", default_free_length / MM, nonnegative=True) * MM,
         max_tension=c.number("max_tension_n", TENDON_DEFAULTS["max_tension_n"], positive=True),
         max_stroke=c.number("max_stroke_mm", 10.0, positive=True) * MM,
@@ -298,18 +276,22 @@ def robot_from_dict(data: Any, source: str = "<dict>") -> Robot:
             tendons.append(td)
         tubes.append(Tube(
             name=tname, length=length, section=section,
-            youngs_modulus=tc.number("youngs_modulus_gpa", positive=True) * GPA,
-            shear_modulus=tc.number("shear_modulus_gpa", positive=True) * GPA,
+            youngs_modulus=tc.number("youngs_modulus_gpa", **_MODULUS) * GPA,
+            shear_modulus=tc.number("shear_modulus_gpa", **_MODULUS) * GPA,
             tendons=tuple(tendons), rigid_length=rigid,
             translation=(lo * MM, hi * MM),
             rotation=(math.radians(rot[0]), math.radians(rot[1])),
             linear_density=density,
         ))
-    assumptions = data.get("assumptions", [])
-    if not isinstance(assumptions, list):
-        c.fail("assumptions", "expected a list of strings")
-    rig = data.get("rig", {}) or {}
-    if not isinstance(rig, Mapping):
-        c.fail("rig", "expected a mapping")
-    return Robot(name=name, tubes=tuple(tubes), source=source, rig=dict(rig),
-                 assumptions=tuple(str(a) for a in assumptions))
+    assumptions = c.sequence("assumptions")
+    for k, a in enumerate(assumptions):
+        if not isinstance(a, str | int | float) or isinstance(a, bool):
+            c.fail(f"assumptions[{k}]", "expected one line of text per assumption")
+    c.text("description")
+    rig = c.mapping("rig")
+    robot = Robot(name=name, tubes=tuple(tubes), source=source, rig=dict(rig),
+                  assumptions=tuple(str(a) for a in assumptions))
+    if robot.rig:
+        for check in tuple(_RIG_CHECKS):
+            check(robot)
+    return robot

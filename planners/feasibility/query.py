@@ -36,7 +36,6 @@ import math
 import os
 import re
 import socket
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -148,6 +147,8 @@ def scenario_for_robot(scenario_path: str | Path, robot_file: str | Path) -> Pat
     """
     import yaml
 
+    from tacter_ctrl.anatomy.scenario import DERIVED_FROM_KEY, derived_copy_folder
+
     key = (str(scenario_path), str(robot_file))
     hit = _SCENARIO_COPIES.get(key)
     if hit is not None:
@@ -162,6 +163,7 @@ def scenario_for_robot(scenario_path: str | Path, robot_file: str | Path) -> Pat
         _SCENARIO_COPIES[key] = src
         return src
     doc["robot"] = str(robot)
+    doc[DERIVED_FROM_KEY] = str(src)    # its data files stay confined to the original's folder
     for s in doc.get("structures") or []:
         if isinstance(s, dict) and "mesh" in s:
             s["mesh"] = str((base / str(s["mesh"])).resolve())
@@ -175,7 +177,7 @@ def scenario_for_robot(scenario_path: str | Path, robot_file: str | Path) -> Pat
                     d[k] = str((base / str(d[k])).resolve())
     out_text = yaml.safe_dump(doc, sort_keys=False)
     digest = hashlib.sha256((str(src) + "\0" + out_text).encode()).hexdigest()[:16]
-    folder = Path(tempfile.gettempdir()) / f"tacter-feasibility-{os.getuid()}" / digest
+    folder = derived_copy_folder() / digest
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / "scenario.yaml"
     if not path.is_file() or path.read_text() != out_text:

@@ -69,10 +69,16 @@ def read_mesh(
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise ScenarioError(str(path), "", f"unsupported mesh format {path.suffix!r}: use one "
                             f"of {', '.join(MESH_SUFFIXES)}")
+    if path.suffix.lower() == ".stl":
+        _check_stl(path)
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
     except Exception as exc:  # trimesh raises many types for corrupt files
-        raise ScenarioError(str(path), "", f"cannot read mesh ({exc}); re-export it") from exc
+        if isinstance(exc, ImportError):   # a text decoder it wanted for a garbled file
+            why = f"it is not a readable {path.suffix[1:].upper()} file"
+        else:
+            why = " ".join(f"{type(exc).__name__}: {exc}".split())[:200]
+        raise ScenarioError(str(path), "", f"cannot read mesh ({why}); re-export it") from None
     vertices = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=float)
     faces = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
     if len(vertices) == 0 or len(faces) == 0:
@@ -89,6 +95,25 @@ def read_mesh(
     if space != convention.upper():
         vertices = vertices @ LPS_TO_RAS
     return vertices, faces, space
+
+
+def _check_stl(path: Path) -> None:
+    """Refuse a file that is neither a binary STL of consistent size nor ASCII STL text."""
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(84)
+    if size >= 84:
+        n = int.from_bytes(head[80:84], "little")
+        if size == 84 + 50 * n:
+            return                                   # a binary STL of n triangles
+    if head[:5].lower() == b"solid" and all(32 <= b < 127 or b in (9, 10, 13) for b in head):
+        return                                       # ASCII STL: trimesh parses it
+    announced = (f"its header announces {int.from_bytes(head[80:84], 'little')} triangles "
+                 f"({84 + 50 * int.from_bytes(head[80:84], 'little')} bytes)" if size >= 84
+                 else "it is shorter than an STL header (84 bytes)")
+    raise ScenarioError(str(path), "", f"not an STL file: {size} bytes, {announced}, and it "
+                        "is not ASCII STL ('solid ...'); the file is damaged or another format: "
+                        "re-export the mesh")
 
 
 def write_mesh(path: str | Path, vertices: np.ndarray, faces: np.ndarray,

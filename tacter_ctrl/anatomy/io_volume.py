@@ -64,7 +64,10 @@ def read_seg_nrrd(path: str | Path) -> LabelVolume:
     if space_name not in _NRRD_SPACES:
         raise ScenarioError(str(path), "space", f"unsupported NRRD space {space_name!r}: "
                             "use left-posterior-superior or right-anterior-superior")
-    directions = np.asarray(header.get("space directions"), dtype=float)
+    try:
+        directions = np.asarray(header.get("space directions"), dtype=float)
+    except (TypeError, ValueError):
+        directions = np.zeros(0)
     if directions.ndim != 2:
         raise ScenarioError(str(path), "space directions", "missing or malformed")
     spatial_rows = np.all(np.isfinite(directions), axis=1)
@@ -76,10 +79,17 @@ def read_seg_nrrd(path: str | Path) -> LabelVolume:
     else:
         raise ScenarioError(str(path), "", f"expected a 3-D or layered 4-D label map, got "
                             f"shape {data.shape}")
-    origin = np.asarray(header.get("space origin", np.zeros(3)), dtype=float)
+    try:
+        origin = np.asarray(header.get("space origin", np.zeros(3)), dtype=float)
+    except (TypeError, ValueError):
+        origin = np.zeros(0)
+    if directions.shape != (3, 3) or origin.shape != (3,):
+        raise ScenarioError(str(path), "space directions", "expected three 3-vectors and a "
+                            "3-vector 'space origin'")
     affine = np.eye(4)
     affine[:3, :3] = directions.T
     affine[:3, 3] = origin
+    _check_affine(affine, path, "the NRRD header's 'space directions' / 'space origin'")
     segments: dict[str, tuple[int, int]] = {}
     i = 0
     while f"Segment{i}_Name" in header or f"Segment{i}_ID" in header:
@@ -110,8 +120,26 @@ def read_nifti_labels(path: str | Path, label_table: str | Path | None = None) -
             raise ScenarioError(str(path), "", "label map holds non-integer values: save it "
                                 "as an integer label map")
     segments = read_label_table(label_table) if label_table is not None else {}
-    return LabelVolume(np.rint(data).astype(np.int64)[None], np.asarray(img.affine, float),
-                       "RAS", segments, str(path))
+    affine = np.asarray(img.affine, float)
+    _check_affine(affine, path, "the NIfTI header's sform/qform (srow_x/y/z or pixdim and "
+                  "quatern_*)")
+    return LabelVolume(np.rint(data).astype(np.int64)[None], affine, "RAS", segments,
+                       str(path))
+
+
+def _check_affine(affine: np.ndarray, path: Path, fix: str) -> None:
+    """Refuse a voxel-to-space affine that is not finite or not invertible (a zero voxel size
+    or a degenerate direction would fold the volume flat and every surface with it)."""
+    m = affine[:3, :3]
+    if not np.all(np.isfinite(affine)):
+        raise ScenarioError(str(path), "", f"voxel-to-space affine has NaN or infinite "
+                            f"entries: fix {fix}")
+    scale = float(np.max(np.linalg.norm(m, axis=0))) or 1.0
+    det = float(np.linalg.det(m))
+    if abs(det) <= 1e-9 * scale**3:
+        sizes = np.round(np.linalg.norm(m, axis=0), 6).tolist()
+        raise ScenarioError(str(path), "", f"voxel-to-space affine is singular (determinant "
+                            f"{det:.3g}, voxel sizes {sizes}): fix {fix}")
 
 
 def read_label_table(path: str | Path) -> dict[str, tuple[int, int]]:

@@ -21,6 +21,8 @@ So for every constraint structure the "safe" distance is positive where the robo
 from __future__ import annotations
 
 import hashlib
+import os
+import tempfile
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -29,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from tacter_ctrl.anatomy.errors import ScenarioError
+from tacter_ctrl.yaml_io import Fields, check_color, check_vector, load_yaml_file
 
 ROLES = ("wall", "critical", "free_space", "target_region")
 #: Roles that constrain the robot (used by the clearance queries).
@@ -37,10 +40,18 @@ DEFAULT_MARGIN_MM = {"critical": 1.5, "wall": 0.5, "free_space": 0.5, "target_re
 UNIT_SCALE = {"mm": 1e-3, "cm": 1e-2, "m": 1.0}
 #: Plausible extent of an anatomy scene (largest bounding-box side), mm.
 SCENE_EXTENT_MM = (10.0, 1000.0)
+#: Largest clearance margin accepted, mm: wider than the nasal airway leaves no free space.
+MAX_MARGIN_MM = 20.0
+#: Environment variable that lets mesh and label-map paths leave the scenario's folder
+#: (set by the CLI's ``--allow-outside``; inherited by worker processes).
+ALLOW_OUTSIDE_ENV = "TACTER_ALLOW_OUTSIDE"
+#: Top-level key of scenario copies made by tacter itself (feasibility robot variants): the
+#: scenario the copy was made from; its folder is where the copy's data files must be.
+DERIVED_FROM_KEY = "derived_from"
 
 _TOP_KEYS = {"name", "description", "units", "coordinates", "structures", "entry", "targets",
              "robot", "registration", "label_maps", "landmarks_mm", "clearance_region_mm",
-             "generator"}
+             "generator", DERIVED_FROM_KEY}
 _STRUCT_KEYS = {"name", "role", "mesh", "label_map", "label", "segment", "margin_mm", "snomed",
                 "color", "space", "description"}
 _ENTRY_KEYS = {"point_mm", "direction", "roll_reference", "insertion_mm"}
@@ -235,7 +246,8 @@ class Scenario:
 
 
 # ----------------------------------------------------------------------------------- loading
-def load_scenario(path: str | Path, *, validate_targets: bool = True) -> Scenario:
+def load_scenario(path: str | Path, *, validate_targets: bool = True,
+                  allow_outside: bool | None = None) -> Scenario:
     """Load and validate a scenario YAML file.
 
     Parameters
@@ -244,45 +256,87 @@ def load_scenario(path: str | Path, *, validate_targets: bool = True) -> Scenari
         Scenario file; relative mesh, label-map and robot paths resolve against its folder.
     validate_targets : bool
         Check that targets lie in the scene and outside every critical structure.
+    allow_outside : bool or None
+        Accept mesh and label-map paths outside the scenario's folder (absolute paths, ``../``
+        out of it, symbolic links leading out). None: only when ``$TACTER_ALLOW_OUTSIDE`` is
+        ``1`` (the CLI's ``--allow-outside``). The robot file may live elsewhere (the shipped
+        scenarios share ``scenarios/robots``); it is read as a robot file.
 
     Raises
     ------
     ScenarioError
         With the file, the key and the fix for every problem found.
     """
-    import yaml
-
     path = Path(path)
     if not path.is_file():
         raise ScenarioError(str(path), "", "scenario file not found")
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ScenarioError(str(path), "", f"not valid YAML: {exc}") from exc
+    doc = load_yaml_file(path, ScenarioError, what="scenario file")
     if not isinstance(doc, dict):
         raise ScenarioError(str(path), "", "expected a mapping at the top level")
-    return scenario_from_dict(doc, source=path, validate_targets=validate_targets)
+    return scenario_from_dict(doc, source=path, validate_targets=validate_targets,
+                              allow_outside=allow_outside)
+
+
+def derived_copy_folder() -> Path:
+    """Private folder for scenario copies tacter writes itself (``$TMPDIR/tacter-feasibility-
+    <uid>``). Only copies inside it may name the scenario they came from
+    (:data:`DERIVED_FROM_KEY`) and read that scenario's data files."""
+    return Path(tempfile.gettempdir()) / f"tacter-feasibility-{os.getuid()}"
+
+
+def _data_root(doc: dict, source: Path | None, src: str) -> Path:
+    """Folder the scenario's data files must be in: its own, or the one it was copied from."""
+    base = source.parent if source is not None else Path.cwd()
+    origin = doc.get(DERIVED_FROM_KEY)
+    if origin is None:
+        return base
+    private = derived_copy_folder().resolve()
+    if source is None or not Path(source).resolve().is_relative_to(private):
+        raise ScenarioError(src, DERIVED_FROM_KEY, "only scenario copies that tacter writes "
+                            f"into {private} may name another scenario: remove the key")
+    if not isinstance(origin, str) or not Path(origin).is_file():
+        raise ScenarioError(src, DERIVED_FROM_KEY, f"{origin!r} is not a scenario file")
+    return Path(origin).parent
+
+
+def _inside(raw: Any, root: Path, base_dir: Path, src: str, where: str,
+            allow_outside: bool) -> Path:
+    """The data file ``raw`` (relative to ``base_dir``), refused outside ``root``."""
+    if not isinstance(raw, str) or not raw.strip():
+        raise ScenarioError(src, where, f"expected a file path, got {raw!r}")
+    path = base_dir / raw
+    if allow_outside:
+        return path
+    real, top = path.resolve(), root.resolve()
+    if not real.is_relative_to(top):
+        how = "an absolute path" if Path(raw).is_absolute() else f"it resolves to {real}"
+        raise ScenarioError(src, where, f"{raw!r} is outside the scenario's folder {top} "
+                            f"({how}): copy the file into the folder and give a relative path, "
+                            "or pass --allow-outside if you trust this scenario")
+    return path
 
 
 def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
-                       validate_targets: bool = True) -> Scenario:
+                       validate_targets: bool = True,
+                       allow_outside: bool | None = None) -> Scenario:
     """Build a :class:`Scenario` from an already parsed document (see :func:`load_scenario`)."""
     src = str(source) if source is not None else "<dict>"
     base_dir = source.parent if source is not None else Path.cwd()
-    _check_keys(doc, _TOP_KEYS, src, "")
-    for key in ("name", "structures", "entry", "targets"):
-        if key not in doc:
-            raise ScenarioError(src, key, "required key is missing")
-    units = str(doc.get("units", "mm"))
-    if units not in UNIT_SCALE:
-        raise ScenarioError(src, "units", f"unknown unit {units!r}: use one of "
-                            f"{', '.join(UNIT_SCALE)}")
+    if allow_outside is None:
+        allow_outside = os.environ.get(ALLOW_OUTSIDE_ENV, "") == "1"
+    top = Fields(src, "", doc, {"name", "structures", "entry", "targets"},
+                 _TOP_KEYS, error=ScenarioError)
+    root = _data_root(doc, source, src)
+    top.text("name")
+    top.text("description")
+    units = top.string("units", "mm", choices=tuple(UNIT_SCALE))
     scale = UNIT_SCALE[units]
-    coords = str(doc.get("coordinates", "RAS")).upper()
+    coords = top.string("coordinates", "RAS").upper()
     if coords not in ("RAS", "LPS"):
         raise ScenarioError(src, "coordinates", f"unknown convention {coords!r}: use RAS or LPS")
     registration = _registration(doc.get("registration"), src)
-    label_maps = _label_map_specs(doc.get("label_maps") or {}, src, base_dir)
+    label_maps = _label_map_specs(top.mapping("label_maps"), src, base_dir, root,
+                                  allow_outside)
 
     raw = doc["structures"]
     if not isinstance(raw, list) or not raw:
@@ -305,13 +359,23 @@ def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
         if role not in ROLES:
             raise ScenarioError(src, f"{where}.role", f"unknown role {role!r} for {name!r}: use "
                                 f"one of {', '.join(ROLES)}")
+        sf = Fields(src, where, sd, error=ScenarioError)
+        margin_mm = sf.number("margin_mm", DEFAULT_MARGIN_MM[role], nonnegative=True,
+                              hi=MAX_MARGIN_MM, unit="mm",
+                              why="wider than the nasal airway: nothing would be reachable")
+        for key in ("mesh", "label_map", "segment", "space"):
+            if key in sd:
+                sf.string(key)
+        if "label" in sd:
+            sf.integer("label", lo=0)
+        if sd.get("snomed") is not None and (not isinstance(sd["snomed"], str | int)
+                                             or isinstance(sd["snomed"], bool)):
+            sf.fail("snomed", f"expected a SNOMED CT concept id, got {sd['snomed']!r}")
+        sf.text("description")
         verts, faces, origin = _structure_geometry(sd, where, src, base_dir, coords, label_maps,
-                                                   loaded_maps)
+                                                   loaded_maps, root, allow_outside)
         verts = verts * scale
         verts = verts @ registration[:3, :3].T + registration[:3, 3]
-        margin_mm = float(sd.get("margin_mm", DEFAULT_MARGIN_MM[role]))
-        if not np.isfinite(margin_mm) or margin_mm < 0:
-            raise ScenarioError(src, f"{where}.margin_mm", "margin must be >= 0 mm")
         structures.append(_make_structure(name, role, margin_mm * 1e-3, verts, faces, origin,
                                           sd, src, where))
     _check_extent(structures, units, src)
@@ -319,10 +383,11 @@ def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
     entry = _entry(doc["entry"], src)
     targets = _targets(doc["targets"], src)
     landmarks = {str(k): _ro(_vec3(v, src, f"landmarks_mm.{k}") * 1e-3)
-                 for k, v in (doc.get("landmarks_mm") or {}).items()}
+                 for k, v in top.mapping("landmarks_mm").items()}
     robot = doc.get("robot")
     robot_file = None
     if robot is not None:
+        top.string("robot")
         robot_file = (base_dir / str(robot)).resolve()
         if not robot_file.is_file():
             raise ScenarioError(src, "robot", f"robot file {robot_file} not found: fix the "
@@ -363,13 +428,7 @@ def _check_keys(d: dict, allowed: set[str], src: str, where: str) -> None:
 
 
 def _vec3(v: Any, src: str, where: str) -> np.ndarray:
-    try:
-        a = np.asarray(v, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ScenarioError(src, where, "expected three numbers") from exc
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ScenarioError(src, where, f"expected three finite numbers, got {v!r}")
-    return a
+    return np.array(check_vector(v, 3, lambda p: _fail(src, where, p)))
 
 
 def _unit(v: Any, src: str, where: str) -> np.ndarray:
@@ -400,18 +459,21 @@ def _registration(reg: Any, src: str) -> np.ndarray:
     return out
 
 
-def _label_map_specs(spec: Any, src: str, base_dir: Path) -> dict[str, dict]:
+def _label_map_specs(spec: Any, src: str, base_dir: Path, root: Path,
+                     allow_outside: bool) -> dict[str, dict]:
     if not isinstance(spec, dict):
         raise ScenarioError(src, "label_maps", "expected a mapping name -> {file, label_table}")
     out = {}
     for name, d in spec.items():
         if isinstance(d, str):
             d = {"file": d}
-        if not isinstance(d, dict) or "file" not in d:
-            raise ScenarioError(src, f"label_maps.{name}", "expected {file: PATH}")
-        out[str(name)] = {"file": base_dir / str(d["file"]),
-                          "label_table": (base_dir / str(d["label_table"]))
-                          if d.get("label_table") else None}
+        w = f"label_maps.{name}"
+        f = Fields(src, w, d, {"file"}, {"label_table"}, error=ScenarioError)
+        table = f.get("label_table")
+        out[str(name)] = {
+            "file": _inside(d["file"], root, base_dir, src, f"{w}.file", allow_outside),
+            "label_table": _inside(table, root, base_dir, src, f"{w}.label_table",
+                                   allow_outside) if table else None}
     return out
 
 
@@ -428,7 +490,8 @@ def _load_label_map(name: str, spec: dict, src: str):
                         "use .seg.nrrd, .nrrd, .nii or .nii.gz")
 
 
-def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_maps):
+def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_maps, root,
+                        allow_outside):
     from tacter_ctrl.anatomy import io_mesh, io_volume
 
     has_mesh = "mesh" in sd
@@ -440,7 +503,7 @@ def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_map
     if space is not None and str(space).upper() not in ("RAS", "LPS"):
         raise ScenarioError(src, f"{where}.space", f"unknown space {space!r}: use RAS or LPS")
     if has_mesh:
-        path = base_dir / str(sd["mesh"])
+        path = _inside(sd["mesh"], root, base_dir, src, f"{where}.mesh", allow_outside)
         v, f, _ = io_mesh.read_mesh(path, convention=coords,
                                     default_space=str(space).upper() if space else None)
         return v, f, str(path)
@@ -485,25 +548,15 @@ def _make_structure(name, role, margin, verts, faces, origin, sd, src, where) ->
             raise ScenarioError(origin, "", f"mesh {name!r} encloses no volume")
     color = sd.get("color")
     if color is not None:
-        color = _color(color, src, f"{where}.color")
+        color = check_color(color, lambda p: _fail(src, f"{where}.color", p))
     snomed = sd.get("snomed")
     return Structure(name=name, role=role, margin=margin, vertices=_ro(mesh.vertices),
                      faces=np.array(mesh.faces, dtype=np.int64), source=origin,
                      snomed=str(snomed) if snomed is not None else None, color=color)
 
 
-def _color(c: Any, src: str, where: str) -> tuple[float, float, float]:
-    if isinstance(c, str) and c.startswith("#") and len(c) == 7:
-        return tuple(int(c[i:i + 2], 16) / 255.0 for i in (1, 3, 5))
-    try:
-        a = np.asarray(c, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ScenarioError(src, where, "colour must be '#rrggbb' or [r, g, b]") from exc
-    if a.shape != (3,) or np.any(a < 0):
-        raise ScenarioError(src, where, "colour must be '#rrggbb' or [r, g, b]")
-    if a.max() > 1:
-        a = a / 255.0
-    return tuple(float(x) for x in a)
+def _fail(src: str, where: str, problem: str):
+    raise ScenarioError(src, where, problem)
 
 
 def _check_extent(structures: list[Structure], units: str, src: str) -> None:
@@ -540,13 +593,8 @@ def _entry(e: Any, src: str) -> Entry:
         raise ScenarioError(src, "entry.roll_reference", "must not be parallel to the "
                             "insertion direction")
     r /= np.linalg.norm(r)
-    ins = e.get("insertion_mm", [0.0, 45.0])
-    try:
-        ins = np.asarray(ins, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ScenarioError(src, "entry.insertion_mm", "expected [min, max]") from exc
-    if ins.shape != (2,) or not np.all(np.isfinite(ins)) or ins[1] < ins[0]:
-        raise ScenarioError(src, "entry.insertion_mm", "expected [min, max] with max >= min")
+    ins = np.array(Fields(src, "entry", e, error=ScenarioError).pair("insertion_mm",
+                                                                      (0.0, 45.0)))
     return Entry(_ro(point), _ro(z), _ro(r), _ro(ins * 1e-3))
 
 
@@ -559,7 +607,8 @@ def _targets(raw: Any, src: str) -> list[Target]:
         if not isinstance(td, dict):
             raise ScenarioError(src, where, "expected a mapping")
         _check_keys(td, _TARGET_KEYS, src, where)
-        name = td.get("name")
+        tf = Fields(src, where, td, error=ScenarioError)
+        name = tf.string("name") if "name" in td else None
         if not name or name in seen:
             raise ScenarioError(src, f"{where}.name", "targets need unique names")
         seen.add(name)
@@ -568,8 +617,8 @@ def _targets(raw: Any, src: str) -> list[Target]:
         p = _vec3(td["point_mm"], src, f"{where}.point_mm") * 1e-3
         a = td.get("approach")
         a = _ro(_unit(a, src, f"{where}.approach")) if a is not None else None
-        reachable = bool(td.get("reachable", True))
-        reason = td.get("reason")
+        reachable = tf.boolean("reachable", True)
+        reason = tf.text("reason", "") or None
         if not reachable and not reason:
             raise ScenarioError(src, f"{where}.reason", "an unreachable target must say why")
         out.append(Target(str(name), _ro(p), a, reachable, str(reason) if reason else None))

@@ -10,10 +10,36 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
+from contextlib import ExitStack
 
 from tacter_ctrl.errors import TacterError
+
+#: Commands that read scenario files get ``--allow-outside`` (mesh and label-map paths that
+#: leave the scenario's folder; see :func:`tacter_ctrl.anatomy.scenario.load_scenario`).
+SCENARIO_COMMANDS = ("demo", "execute", "feasibility", "plan", "run", "scenario", "teleop")
+ALLOW_OUTSIDE_HELP = ("accept scenario mesh and label-map paths outside the scenario's folder "
+                      "(absolute or ../ paths); refused by default")
+
+
+def _leaf_parsers(parser: argparse.ArgumentParser):
+    """``parser`` itself, or every leaf parser below its subcommands."""
+    subs = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    if not subs:
+        yield parser
+        return
+    for action in subs:
+        for child in dict.fromkeys(action.choices.values()):
+            yield from _leaf_parsers(child)
+
+
+def _check_rig_block(robot) -> None:
+    """Parse a robot's ``rig:`` block with the hardware layer (bounds included)."""
+    from hardware.rig_config import rig_config
+
+    rig_config(robot)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -29,18 +55,35 @@ def build_parser() -> argparse.ArgumentParser:
         if info.name.startswith("cmd_"):
             module = importlib.import_module(f"tacter_ctrl.cli.{info.name}")
             module.register(sub)
+    for name in SCENARIO_COMMANDS:
+        if name in sub.choices:
+            for leaf in _leaf_parsers(sub.choices[name]):
+                leaf.add_argument("--allow-outside", action="store_true",
+                                  help=ALLOW_OUTSIDE_HELP)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; user errors print one message and return 2 (no traceback)."""
+    """Run the CLI; user errors print one message and return 2 (no traceback).
+
+    Every robot file a command loads has its ``rig:`` block checked at load
+    (:func:`tacter_ctrl.robot_file.rig_checks`), so a bad rig value is one line and exit 2
+    from any command; ``--allow-outside`` sets ``TACTER_ALLOW_OUTSIDE=1`` for the command (and
+    the worker processes it starts).
+    """
+    from tacter_ctrl.robot_file import rig_checks
+
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 1
     try:
-        return int(args.func(args) or 0)
+        with ExitStack() as stack:
+            stack.enter_context(rig_checks(_check_rig_block))
+            if getattr(args, "allow_outside", False):
+                stack.enter_context(_environ("TACTER_ALLOW_OUTSIDE", "1"))
+            return int(args.func(args) or 0)
     except TacterError as exc:
         print(f"tacter {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -50,6 +93,23 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"tacter {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+class _environ:
+    """Set one environment variable for a ``with`` block (restored after)."""
+
+    def __init__(self, name: str, value: str):
+        self.name, self.value = name, value
+
+    def __enter__(self):
+        self.old = os.environ.get(self.name)
+        os.environ[self.name] = self.value
+
+    def __exit__(self, *exc):
+        if self.old is None:
+            os.environ.pop(self.name, None)
+        else:
+            os.environ[self.name] = self.old
 
 
 if __name__ == "__main__":
