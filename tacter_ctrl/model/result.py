@@ -55,6 +55,15 @@ class FKResult:
     method: str
     shooting_state: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
+    def __post_init__(self):
+        # A result with non-finite numbers is never reported as converged (e.g. a modulus
+        # that overflows the stiffness matrices gives NaN shapes with a zero residual).
+        if self.converged and not all(
+                np.all(np.isfinite(np.asarray(a, dtype=float))) for a in
+                (self.tip_position, self.tip_rotation, self.backbone, self.tensions,
+                 self.tendon_strokes, self.residual)):
+            object.__setattr__(self, "converged", False)
+
 
 @dataclass(frozen=True)
 class TipJacobian:
