@@ -48,6 +48,10 @@ def register(subparsers) -> None:
     p.add_argument("--no-report", action="store_true", help="skip report.html")
     p.add_argument("--report-only", action="store_true",
                    help="only (re)write the report from every query in DIR/results.sqlite")
+    p.add_argument("--rebuild", action="store_true",
+                   help="replace a damaged DIR/results.sqlite by one rebuilt from "
+                   "DIR/results.csv (the damaged file is kept as results.sqlite.damaged-UTC), "
+                   "then go on (finished queries are not rerun)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="study folder")
     p.set_defaults(func=run)
@@ -62,6 +66,12 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--workers must be >= 0, got {args.workers}")
     if args.retries < 0:
         raise InputError(f"--retries must be >= 0, got {args.retries}")
+    if args.rebuild:
+        from planners.feasibility.store import rebuild_from_csv
+
+        kept, n = rebuild_from_csv(args.output)
+        print(f"rebuilt {os.path.join(args.output, 'results.sqlite')} from results.csv: {n} "
+              "results" + (f" (damaged store kept as {kept})" if kept else ""))
     if args.report_only:
         from planners.feasibility.report import write_report
 
