@@ -8,6 +8,12 @@ Crash safety: mcap's default chunking keeps up to a chunk (1 MiB) in memory and 
 loses it; :class:`TelemetryRecorder` calls ``Writer.flush()`` (which closes the chunk and writes
 it through) every ``flush_period`` (0.5 s), so a SIGKILL loses at most the last 0.5 s. The
 reader (:func:`read_log`) reads a log without its summary and stops cleanly at a torn tail.
+
+Damage inside a log (a bad disk block, a copy gone wrong) costs only the chunk it hits: the
+reader walks the top-level records itself, checks each chunk's CRC, skips a damaged chunk,
+counts the messages it held (from the message index the writer puts after every chunk) and
+re-synchronises on the next intact chunk when a record header itself is garbled.
+:func:`summarize` (``tacter log show``) reports the damaged chunks and the lost messages.
 """
 
 from __future__ import annotations
@@ -127,12 +133,54 @@ class Log:
     metadata: dict = field(default_factory=dict)
     complete: bool = False      # the summary (footer) was there: the recorder closed cleanly
     torn: str = ""              # why reading stopped early, if it did
+    damaged: list = field(default_factory=list)     # one line per skipped chunk or record
+    lost_messages: int = 0      # messages in skipped chunks (from their message indexes)
+    lost_by_kind: dict = field(default_factory=dict)  # topic kind -> messages lost
+    lost_unknown: int = 0       # skipped chunks whose message count is unknown (no index)
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+_OP_FOOTER, _OP_CHUNK, _OP_MESSAGE_INDEX = 0x02, 0x06, 0x07
+_OP_MAX = 0x0F                  # highest opcode of the mcap 1.0 spec (DataEnd)
+
+
+def _u64(b: bytes, at: int) -> int:
+    return int.from_bytes(b[at:at + 8], "little")
+
+
+#: An empty Footer record and the closing magic: ends the stream after one parsed record.
+_END = bytes([_OP_FOOTER]) + (20).to_bytes(8, "little") + bytes(20) + _MAGIC
+
+
+def _parse_one(record: bytes) -> list:
+    """Records inside one top-level record (a chunk's messages); raises if it is damaged."""
+    from mcap.stream_reader import StreamReader
+
+    out = list(StreamReader(io.BytesIO(record + _END), skip_magic=True,
+                            validate_crcs=True).records)
+    return out[:-1]                  # without the closing Footer
+
+
+def _resync(data: bytes, start: int) -> int | None:
+    """Offset of the next intact chunk record at or after ``start`` (None: there is none)."""
+    q = data.find(bytes([_OP_CHUNK]), start)
+    while q != -1:
+        end = q + 9 + _u64(data, q + 1)
+        if q + 9 <= len(data) and end <= len(data):
+            try:
+                _parse_one(data[q:end])
+                return q
+            except Exception:  # noqa: BLE001 - not a chunk boundary
+                pass
+        q = data.find(bytes([_OP_CHUNK]), q + 1)
+    return None
 
 
 def read_log(path: str | Path) -> Log:
-    """Read every intact message of an mcap log, also one whose writer was killed."""
-    from mcap.records import Channel, Footer, Message, Metadata
-    from mcap.stream_reader import StreamReader
+    """Read every intact message of an mcap log, also one whose writer was killed or whose
+    middle is damaged (damaged chunks are skipped and counted in ``damaged`` /
+    ``lost_messages``)."""
+    from mcap.records import Channel, Message, Metadata
 
     path = Path(path)
     if not path.is_file():
@@ -143,30 +191,83 @@ def read_log(path: str | Path) -> Log:
     lists = {"frame": log.frames, "command": log.commands, "event": log.events,
              "tracker": log.tracker}
     data = path.read_bytes()
-    try:
-        for rec in StreamReader(io.BytesIO(data), validate_crcs=True).records:
-            if isinstance(rec, Channel):
-                topic_of[rec.id] = rec.topic
-            elif isinstance(rec, Message):
-                kind = kind_of.get(topic_of.get(rec.channel_id, ""))
-                if kind is None:
-                    continue
-                try:
-                    lists[kind].append(json.loads(rec.data))
-                except ValueError:
-                    continue
-                log.log_times[kind].append(rec.log_time * 1e-9)
-            elif isinstance(rec, Metadata):
-                log.metadata.update(rec.metadata)
-            elif isinstance(rec, Footer):
-                log.complete = True
-    except Exception as exc:   # noqa: BLE001 - a torn tail after a crash ends the log
-        if len(data) < 8:
-            raise TelemetryError(f"{path}: not an mcap log ({len(data)} bytes)") from None
-        log.torn = f"{type(exc).__name__}: {exc}"
-        if not log.frames and not log.commands and not log.events and not log.tracker \
-                and not topic_of:
-            raise TelemetryError(f"{path}: not a readable mcap log ({log.torn})") from None
+    if len(data) < 8:
+        raise TelemetryError(f"{path}: not an mcap log ({len(data)} bytes)")
+    if data[:8] != _MAGIC:
+        raise TelemetryError(f"{path}: not an mcap log (no mcap magic at the start)")
+
+    def take(rec) -> None:
+        if isinstance(rec, Channel):
+            topic_of[rec.id] = rec.topic
+        elif isinstance(rec, Message):
+            kind = kind_of.get(topic_of.get(rec.channel_id, ""))
+            if kind is None:
+                return
+            try:
+                lists[kind].append(json.loads(rec.data))
+            except ValueError:
+                return
+            log.log_times[kind].append(rec.log_time * 1e-9)
+        elif isinstance(rec, Metadata):
+            log.metadata.update(rec.metadata)
+
+    def lost_after(pos: int) -> int | None:
+        """Messages listed by the message indexes right after a chunk (None: no index)."""
+        n, seen = 0, False
+        while pos + 9 <= len(data) and data[pos] == _OP_MESSAGE_INDEX:
+            end = pos + 9 + _u64(data, pos + 1)
+            if end > len(data) or end - pos < 15:
+                break
+            seen = True
+            channel = int.from_bytes(data[pos + 9:pos + 11], "little")
+            count = int.from_bytes(data[pos + 11:pos + 15], "little") // 16
+            n += count
+            kind = kind_of.get(topic_of.get(channel, ""), f"channel {channel}")
+            log.lost_by_kind[kind] = log.lost_by_kind.get(kind, 0) + count
+            pos = end
+        return n if seen else None
+
+    pos = 8
+    while pos < len(data):
+        if pos + 9 > len(data):
+            log.torn = f"log ends inside a record header at byte {pos}"
+            break
+        op, end = data[pos], pos + 9 + _u64(data, pos + 1)
+        if not 1 <= op <= _OP_MAX or end > len(data):
+            nxt = _resync(data, pos + 1)
+            if nxt is None:             # a torn tail (the writer was killed mid-record)
+                log.torn = (f"record at byte {pos} runs past the end of the file"
+                            if 1 <= op <= _OP_MAX else f"unreadable record at byte {pos}")
+                break
+            log.damaged.append(f"bytes {pos}-{nxt}: garbled record header, skipped to the "
+                               "next intact chunk")
+            log.lost_unknown += 1
+            pos = nxt
+            continue
+        if op == _OP_FOOTER:
+            log.complete = True
+            break
+        try:
+            records = _parse_one(data[pos:end])
+        except Exception as exc:  # noqa: BLE001 - a damaged record is skipped, not fatal
+            what = "chunk" if op == _OP_CHUNK else f"record (opcode 0x{op:02x})"
+            why = " ".join(f"{type(exc).__name__}: {exc}".split())[:100]
+            log.damaged.append(f"byte {pos}: damaged {what} skipped ({why})")
+            if op == _OP_CHUNK:
+                n = lost_after(end)
+                if n is None:
+                    log.lost_unknown += 1
+                else:
+                    log.lost_messages += n
+            pos = end
+            continue
+        for rec in records:
+            take(rec)
+        pos = end
+    if (not log.frames and not log.commands and not log.events and not log.tracker
+            and not topic_of and (log.torn or log.damaged)):
+        raise TelemetryError(f"{path}: not a readable mcap log "
+                             f"({log.torn or log.damaged[0]})")
     return log
 
 
@@ -176,6 +277,16 @@ def summarize(log: Log) -> str:
                                   f"  (no summary: writer did not close; {log.torn or 'cut'})")]
     if log.metadata:
         lines.append("  " + ", ".join(f"{k}={v}" for k, v in sorted(log.metadata.items())))
+    if log.damaged:
+        lost = f"{log.lost_messages} messages lost"
+        if log.lost_by_kind:
+            lost += " (" + ", ".join(f"{k} {n}" for k, n in sorted(log.lost_by_kind.items())) + ")"
+        if log.lost_unknown:
+            lost += f", and {log.lost_unknown} damaged part(s) whose message count is unknown"
+        lines.append(f"  DAMAGED  {len(log.damaged)} part(s) of the log skipped, {lost}:")
+        lines.extend(f"    {d}" for d in log.damaged[:10])
+        if len(log.damaged) > 10:
+            lines.append(f"    ... {len(log.damaged) - 10} more")
     fr = log.frames
     if fr:
         t0, t1 = fr[0]["t"], fr[-1]["t"]

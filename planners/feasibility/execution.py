@@ -132,8 +132,37 @@ def Path_name(filename: str) -> str:
     return "/".join(parts[-2:])
 
 
-def _init_worker() -> None:
-    """Local worker start-up: cheap-to-share imports, quiet logs."""
+#: prctl option: deliver a signal to this process when its parent dies (linux/prctl.h).
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int) -> bool:
+    """Make the kernel SIGKILL this process when its parent dies (Linux ``PR_SET_PDEATHSIG``).
+
+    A study driver killed with SIGKILL runs no clean-up, so without this its pool workers
+    live on (an orphaned worker may run a query for minutes). If the parent is already gone
+    (it died before the call), exit at once. Returns False where prctl is not available.
+
+    The signal fires when the *thread* that started the worker ends: the pool must be created
+    and restarted by the thread that owns it for its lifetime (the study driver's).
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
+            return False
+    except (OSError, AttributeError):
+        return False
+    if os.getppid() != parent_pid:       # the parent died before prctl took effect
+        os._exit(1)
+    return True
+
+
+def _init_worker(parent_pid: int | None = None) -> None:
+    """Local worker start-up: die with the driver, cheap-to-share imports, quiet logs."""
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     os.environ.setdefault("MPLBACKEND", "Agg")
     import numpy  # noqa: F401
 
@@ -207,7 +236,7 @@ class LocalBackend(Backend):
         for var in _THREAD_VARS:
             os.environ.setdefault(var, "1")
         return ProcessPoolExecutor(self.workers, mp_context=mp.get_context("spawn"),
-                                   initializer=_init_worker)
+                                   initializer=_init_worker, initargs=(os.getpid(),))
 
     def restart(self) -> None:
         self._kill()
