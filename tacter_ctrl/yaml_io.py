@@ -31,7 +31,7 @@ import yaml
 
 #: Robot and scenario files are a few kB; anything near this is not one.
 MAX_FILE_BYTES = 4 * 1024 * 1024
-#: Deepest nesting of mappings and lists accepted (our schemas need about 6).
+#: Deepest nesting of mappings and lists accepted (our schemas need about 5).
 MAX_DEPTH = 32
 
 #: Builds the exception: ``error(source, field, problem)``; e.g. RobotFileError, ScenarioError.
@@ -59,6 +59,8 @@ class _SafeLoader(yaml.SafeLoader):
             event = self.get_event()
             raise _Refused(f"YAML aliases (*{event.anchor}) are not accepted in tacter files: "
                            "write the value out in full", event.start_mark)
+        if not self.check_event(yaml.SequenceStartEvent, yaml.MappingStartEvent):
+            return super().compose_node(parent, index)
         self._depth += 1
         if self._depth > MAX_DEPTH:
             raise _Refused(f"nested deeper than {MAX_DEPTH} levels: this is not a tacter file "
