@@ -196,18 +196,15 @@ def read_log(path: str | Path) -> Log:
     if data[:8] != _MAGIC:
         raise TelemetryError(f"{path}: not an mcap log (no mcap magic at the start)")
 
+    lost_on: dict = {}   # channel id -> messages in skipped chunks
+    messages = []        # classified after the scan: a channel record may come later (the
+                         # summary repeats them), e.g. when the first chunk is the damaged one
+
     def take(rec) -> None:
         if isinstance(rec, Channel):
             topic_of[rec.id] = rec.topic
         elif isinstance(rec, Message):
-            kind = kind_of.get(topic_of.get(rec.channel_id, ""))
-            if kind is None:
-                return
-            try:
-                lists[kind].append(json.loads(rec.data))
-            except ValueError:
-                return
-            log.log_times[kind].append(rec.log_time * 1e-9)
+            messages.append(rec)
         elif isinstance(rec, Metadata):
             log.metadata.update(rec.metadata)
 
@@ -222,8 +219,7 @@ def read_log(path: str | Path) -> Log:
             channel = int.from_bytes(data[pos + 9:pos + 11], "little")
             count = int.from_bytes(data[pos + 11:pos + 15], "little") // 16
             n += count
-            kind = kind_of.get(topic_of.get(channel, ""), f"channel {channel}")
-            log.lost_by_kind[kind] = log.lost_by_kind.get(kind, 0) + count
+            lost_on[channel] = lost_on.get(channel, 0) + count
             pos = end
         return n if seen else None
 
@@ -264,8 +260,29 @@ def read_log(path: str | Path) -> Log:
         for rec in records:
             take(rec)
         pos = end
+    orphans = 0
+    for rec in messages:
+        topic = topic_of.get(rec.channel_id)
+        if topic is None:
+            orphans += 1
+            continue
+        kind = kind_of.get(topic)
+        if kind is None:
+            continue
+        try:
+            lists[kind].append(json.loads(rec.data))
+        except ValueError:
+            continue
+        log.log_times[kind].append(rec.log_time * 1e-9)
+    for channel, count in lost_on.items():
+        kind = kind_of.get(topic_of.get(channel, ""), f"channel {channel}")
+        log.lost_by_kind[kind] = log.lost_by_kind.get(kind, 0) + count
+    if orphans:
+        log.damaged.append(f"{orphans} messages on channels whose definition was lost")
+        log.lost_messages += orphans
+        log.lost_by_kind["unknown channel"] = orphans
     if (not log.frames and not log.commands and not log.events and not log.tracker
-            and not topic_of and (log.torn or log.damaged)):
+            and not topic_of and not messages and (log.torn or log.damaged)):
         raise TelemetryError(f"{path}: not a readable mcap log "
                              f"({log.torn or log.damaged[0]})")
     return log
