@@ -105,6 +105,35 @@ def test_bad_rig_block_refused_at_load_by_every_robot_command(tmp_path, capsys):
     assert load_robot(p).rig["axes"] == ["outer", "nope"]
 
 
+def test_loader_path_follows_the_rig_parser_on_rated_bounds(tmp_path, capsys):
+    """Finding 9's rig values (a 1e9 ms watchdog, a 1e7 Hz frame rate, a -1e12 mm stroke)
+    overflowed the wire's u16/i32 fields. The rated bounds live in hardware.rig_config; this
+    checks the wiring: whatever the rig parser decides, every robot command decides the same
+    at load -- refused as one line naming the key, or accepted."""
+    from hardware.errors import RigConfigError
+    from hardware.rig_config import rig_config
+
+    cases = {"heartbeat_timeout_ms": lambda d: d["rig"]["safety"].update(
+                 heartbeat_timeout_ms=1e9),
+             "frame_rate_hz": lambda d: d["rig"].update(frame_rate_hz=1e7),
+             "tendon_min_stroke_mm": lambda d: d["rig"].update(tendon_min_stroke_mm=-1e12)}
+    for key, mutate in cases.items():
+        p = _robot(tmp_path, f"{key}.yaml", mutate)
+        try:
+            rig_config(load_robot(p))
+            refused = None
+        except RigConfigError as exc:
+            refused = str(exc)
+        for argv in (["fk", "--robot", str(p)], ["ik", "--robot", str(p), "--target",
+                                                   "1000,0,0"]):
+            rc = main(argv)
+            err = capsys.readouterr().err
+            if refused is None:
+                assert "rig." not in err, err
+            else:
+                _one_line_error(rc, err, key, refused)
+
+
 # ------------------------------------------------------------------------- scenario files
 def _scene(tmp_path: Path, name: str, mutate=None) -> Path:
     p = write_scene(tmp_path / name)
