@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,11 +58,13 @@ class FKResult:
 
     def __post_init__(self):
         # A result with non-finite numbers is never reported as converged (e.g. a modulus
-        # that overflows the stiffness matrices gives NaN shapes with a zero residual).
-        if self.converged and not all(
-                np.all(np.isfinite(np.asarray(a, dtype=float))) for a in
-                (self.tip_position, self.tip_rotation, self.backbone, self.tensions,
-                 self.tendon_strokes, self.residual)):
+        # that overflows the stiffness matrices gives NaN shapes with a zero residual). A sum
+        # is finite exactly when its terms are (values near 1e308 aside): one pass, few us.
+        if self.converged and not math.isfinite(
+                float(self.residual) + float(np.asarray(self.tip_position).sum())
+                + float(np.asarray(self.tip_rotation).sum())
+                + float(np.asarray(self.backbone).sum()) + float(np.asarray(self.tensions).sum())
+                + float(np.asarray(self.tendon_strokes).sum())):
             object.__setattr__(self, "converged", False)
 
 
