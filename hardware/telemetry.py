@@ -176,54 +176,27 @@ def _resync(data: bytes, start: int) -> int | None:
     return None
 
 
-def read_log(path: str | Path) -> Log:
-    """Read every intact message of an mcap log, also one whose writer was killed or whose
-    middle is damaged (damaged chunks are skipped and counted in ``damaged`` /
-    ``lost_messages``)."""
-    from mcap.records import Channel, Message, Metadata
+def _lost_after(data: bytes, pos: int, lost_on: dict) -> int | None:
+    """Messages listed by the message indexes right after a chunk, added per channel id to
+    ``lost_on`` (None: the writer wrote no index)."""
+    n, seen = 0, False
+    while pos + 9 <= len(data) and data[pos] == _OP_MESSAGE_INDEX:
+        end = pos + 9 + _u64(data, pos + 1)
+        if end > len(data) or end - pos < 15:
+            break
+        seen = True
+        channel = int.from_bytes(data[pos + 9:pos + 11], "little")
+        count = int.from_bytes(data[pos + 11:pos + 15], "little") // 16
+        n += count
+        lost_on[channel] = lost_on.get(channel, 0) + count
+        pos = end
+    return n if seen else None
 
-    path = Path(path)
-    if not path.is_file():
-        raise TelemetryError(f"{path}: no such log file")
-    log = Log(path)
-    topic_of = {}
-    kind_of = {v: k for k, v in TOPICS.items()}
-    lists = {"frame": log.frames, "command": log.commands, "event": log.events,
-             "tracker": log.tracker}
-    data = path.read_bytes()
-    if len(data) < 8:
-        raise TelemetryError(f"{path}: not an mcap log ({len(data)} bytes)")
-    if data[:8] != _MAGIC:
-        raise TelemetryError(f"{path}: not an mcap log (no mcap magic at the start)")
 
-    lost_on: dict = {}   # channel id -> messages in skipped chunks
-    messages = []        # classified after the scan: a channel record may come later (the
-                         # summary repeats them), e.g. when the first chunk is the damaged one
-
-    def take(rec) -> None:
-        if isinstance(rec, Channel):
-            topic_of[rec.id] = rec.topic
-        elif isinstance(rec, Message):
-            messages.append(rec)
-        elif isinstance(rec, Metadata):
-            log.metadata.update(rec.metadata)
-
-    def lost_after(pos: int) -> int | None:
-        """Messages listed by the message indexes right after a chunk (None: no index)."""
-        n, seen = 0, False
-        while pos + 9 <= len(data) and data[pos] == _OP_MESSAGE_INDEX:
-            end = pos + 9 + _u64(data, pos + 1)
-            if end > len(data) or end - pos < 15:
-                break
-            seen = True
-            channel = int.from_bytes(data[pos + 9:pos + 11], "little")
-            count = int.from_bytes(data[pos + 11:pos + 15], "little") // 16
-            n += count
-            lost_on[channel] = lost_on.get(channel, 0) + count
-            pos = end
-        return n if seen else None
-
-    pos = 8
+def _scan(data: bytes, log: Log, lost_on: dict) -> list:
+    """Walk the top-level records after the magic; returns the intact inner records and notes
+    damage, torn tail and the footer in ``log``."""
+    out, pos = [], 8
     while pos < len(data):
         if pos + 9 > len(data):
             log.torn = f"log ends inside a record header at byte {pos}"
@@ -244,29 +217,54 @@ def read_log(path: str | Path) -> Log:
             log.complete = True
             break
         try:
-            records = _parse_one(data[pos:end])
+            out.extend(_parse_one(data[pos:end]))
         except Exception as exc:  # noqa: BLE001 - a damaged record is skipped, not fatal
             what = "chunk" if op == _OP_CHUNK else f"record (opcode 0x{op:02x})"
             why = " ".join(f"{type(exc).__name__}: {exc}".split())[:100]
             log.damaged.append(f"byte {pos}: damaged {what} skipped ({why})")
             if op == _OP_CHUNK:
-                n = lost_after(end)
+                n = _lost_after(data, end, lost_on)
                 if n is None:
                     log.lost_unknown += 1
                 else:
                     log.lost_messages += n
-            pos = end
-            continue
-        for rec in records:
-            take(rec)
         pos = end
+    return out
+
+
+def read_log(path: str | Path) -> Log:
+    """Read every intact message of an mcap log, also one whose writer was killed or whose
+    middle is damaged (damaged chunks are skipped and counted in ``damaged`` /
+    ``lost_messages``)."""
+    from mcap.records import Channel, Message, Metadata
+
+    path = Path(path)
+    if not path.is_file():
+        raise TelemetryError(f"{path}: no such log file")
+    log = Log(path)
+    data = path.read_bytes()
+    if len(data) < 8:
+        raise TelemetryError(f"{path}: not an mcap log ({len(data)} bytes)")
+    if data[:8] != _MAGIC:
+        raise TelemetryError(f"{path}: not an mcap log (no mcap magic at the start)")
+    lost_on: dict = {}   # channel id -> messages in skipped chunks
+    records = _scan(data, log, lost_on)
+    # messages are classified after the scan: a channel record may come later (the summary
+    # repeats them), e.g. when the damaged chunk is the first one
+    topic_of = {r.id: r.topic for r in records if isinstance(r, Channel)}
+    for r in records:
+        if isinstance(r, Metadata):
+            log.metadata.update(r.metadata)
+    kind_of = {v: k for k, v in TOPICS.items()}
+    lists = {"frame": log.frames, "command": log.commands, "event": log.events,
+             "tracker": log.tracker}
+    messages = [r for r in records if isinstance(r, Message)]
     orphans = 0
     for rec in messages:
-        topic = topic_of.get(rec.channel_id)
-        if topic is None:
+        if rec.channel_id not in topic_of:
             orphans += 1
             continue
-        kind = kind_of.get(topic)
+        kind = kind_of.get(topic_of[rec.channel_id])
         if kind is None:
             continue
         try:
@@ -281,8 +279,7 @@ def read_log(path: str | Path) -> Log:
         log.damaged.append(f"{orphans} messages on channels whose definition was lost")
         log.lost_messages += orphans
         log.lost_by_kind["unknown channel"] = orphans
-    if (not log.frames and not log.commands and not log.events and not log.tracker
-            and not topic_of and not messages and (log.torn or log.damaged)):
+    if not topic_of and not messages and (log.torn or log.damaged):
         raise TelemetryError(f"{path}: not a readable mcap log "
                              f"({log.torn or log.damaged[0]})")
     return log

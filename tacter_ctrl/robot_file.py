@@ -283,6 +283,11 @@ def robot_from_dict(data: Any, source: str = "<dict>") -> Robot:
             rotation=(math.radians(rot[0]), math.radians(rot[1])),
             linear_density=density,
         ))
+    return _finish(c, name, tubes, source)
+
+
+def _finish(c: _Checker, name: str, tubes: list[Tube], source: str) -> Robot:
+    """The robot from its tubes and the top-level free keys; rig checks in force run on it."""
     assumptions = c.sequence("assumptions")
     for k, a in enumerate(assumptions):
         if not isinstance(a, str | int | float) or isinstance(a, bool):

@@ -73,7 +73,7 @@ def read_mesh(
         _check_stl(path)
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many types for corrupt files
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many types for corrupt files
         if isinstance(exc, ImportError):   # a text decoder it wanted for a garbled file
             why = f"it is not a readable {path.suffix[1:].upper()} file"
         else:
