@@ -32,11 +32,6 @@ def meters_to_counts(x, cfg: RigConfig) -> np.ndarray:
     return np.rint(np.asarray(x, dtype=float) * cfg.counts_per_meter).astype(np.int64)
 
 
-def meters_to_counts_float(x, cfg: RigConfig) -> np.ndarray:
-    """Carriage travel, m -> encoder counts without rounding (velocities: m/s -> counts/s)."""
-    return np.asarray(x, dtype=float) * cfg.counts_per_meter
-
-
 def force_to_tension(force, gamma: float) -> np.ndarray:
     """Force on the sensor F_B, N -> tendon tension T = F_B / (2 sin 2 gamma), N."""
     return np.asarray(force, dtype=float) / (2.0 * math.sin(2.0 * gamma))

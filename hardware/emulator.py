@@ -56,6 +56,8 @@ class DeviceEmulator:
         self.max_catch_up = max_catch_up
         self._out = bytearray()
         self.last_host_wall = None
+        self.host_seq: int | None = None    # seq of the last accepted host packet
+        self.stale_seq = 0                  # replayed / out-of-order host packets refused
 
     def _send(self, msg) -> None:
         self._out += protocol.encode(msg, self.seq)
@@ -75,25 +77,42 @@ class DeviceEmulator:
             del self._out[:n]
         return True
 
+    def _fresh(self, seq: int) -> bool:
+        """True if ``seq`` is newer than the last accepted host packet (serial-number
+        arithmetic mod 2^16: 1 <= seq - last < 32768), so replays and reordering are refused."""
+        if self.host_seq is None:
+            return True
+        return 1 <= (seq - self.host_seq) % 65536 < 32768
+
     def handle(self, seq: int, msg) -> None:
-        """Apply one host message to the device."""
+        """Apply one host message to the device (PROTOCOL.md, sections 2 and 3)."""
         d = self.device
-        d.host_seen()
-        self.last_host_wall = time.monotonic()
         t = msg.TYPE
+        self.last_host_wall = time.monotonic()
         if t == MsgType.HELLO:
-            if msg.heartbeat_timeout_ms:
-                d.heartbeat_timeout = msg.heartbeat_timeout_ms * 1e-3
-            if msg.frame_rate_hz:
-                self.frame_rate = float(msg.frame_rate_hz)
-            v = d.hello()
+            v = d.hello(msg.proto_major, msg.heartbeat_timeout_ms, msg.frame_rate_hz)
             if msg.proto_major == protocol.PROTOCOL_MAJOR:
                 self.streaming = True
+                self.frame_rate = float(v.frame_rate_hz)
+                self.host_seq = seq                 # a new session starts its own count
             self._send(protocol.Version(v.proto_major, v.proto_minor, v.fw_major, v.fw_minor,
-                                        v.fw_patch, v.n_axes, v.n_sensors,
-                                        int(round(self.frame_rate)),
-                                        int(round(d.heartbeat_timeout * 1e3)), "tacter-emu"))
-        elif t == MsgType.SETPOINT:
+                                        v.fw_patch, v.n_axes, v.n_sensors, v.frame_rate_hz,
+                                        v.heartbeat_timeout_ms, "tacter-emu"))
+            return
+        if t in (MsgType.STOP, MsgType.ESTOP):
+            pass                                    # stopping is always safe: never refused
+        elif not self._fresh(seq):
+            self.stale_seq += 1
+            if t in (MsgType.SETPOINT, MsgType.CLEAR):
+                d._fault(protocol.FaultCode.COMMAND_REJECTED, protocol.Severity.WARNING,
+                         value=seq, text=f"stale seq {seq} refused")
+                cid = msg.command_id if t == MsgType.SETPOINT else 0
+                self._send(protocol.Ack(int(t), seq, int(AckStatus.STALE_SEQ), cid))
+            return                                  # a stale HEARTBEAT does not re-arm
+        if self._fresh(seq):
+            self.host_seq = seq
+        d.host_seen()
+        if t == MsgType.SETPOINT:
             st = d.setpoint(msg.command_id, msg.modes, msg.values)
             self._send(protocol.Ack(int(t), seq, int(st), msg.command_id))
         elif t == MsgType.STOP:
@@ -136,6 +155,7 @@ class DeviceEmulator:
             if data:
                 for seq, msg in self.decoder.feed(data):
                     self.handle(seq, msg)
+                frame_period = 1.0 / self.frame_rate
             # advance the simulation to the wall clock
             target = dev0 + (now - wall0)
             steps = 0

@@ -47,6 +47,11 @@ class DeviceTimeout(RigFault):
     """The device sent nothing (no frame) within the watchdog time, or did not answer."""
 
 
+class LinkFault(RigFault):
+    """A rig thread failed (malformed frame, dead port, a bug): the host sent STOP, stopped its
+    heartbeats and every later call raises this. ``close()`` and ``connect()`` again."""
+
+
 class ProtocolError(HardwareError):
     """A malformed wire message, a protocol-version mismatch or an unexpected reply."""
 

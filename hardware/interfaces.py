@@ -76,6 +76,7 @@ class Rig(abc.ABC):
         self._next_command_id = 1
         self._lock = threading.RLock()      # serialises commands (may wait for the device)
         self._ev_lock = threading.RLock()   # events, latch and safety state (never waits)
+        self._dead: RigFault | None = None  # a rig thread failed: every call raises this
 
     # -- implementation hooks ---------------------------------------------------------------
     @abc.abstractmethod
@@ -91,8 +92,9 @@ class Rig(abc.ABC):
         """The newest frame (already safety-checked by the implementation)."""
 
     @abc.abstractmethod
-    def _send_setpoint(self, command_id: int, modes, values) -> None:
-        """Send setpoints (modes (n_axes,) AxisMode, values (n_axes,) m or m/s, clamped)."""
+    def _send_setpoint(self, command_id: int, modes, values, wait: bool = True) -> None:
+        """Send setpoints (modes (n_axes,) AxisMode, values (n_axes,) m or m/s, clamped);
+        ``wait`` False: do not wait for the device's answer (safety requests from a frame)."""
 
     @abc.abstractmethod
     def _send_stop(self) -> None:
@@ -153,6 +155,8 @@ class Rig(abc.ABC):
         if not self._connected:
             raise NotConnectedError(f"{type(self).__name__} is not connected; call connect() "
                                     "or use it as a context manager")
+        if self._dead is not None:
+            raise self._dead
 
     def read(self) -> RigFrame:
         """The newest sensor frame (SI units, see :class:`RigFrame`)."""
@@ -222,7 +226,14 @@ class Rig(abc.ABC):
             self._log_simple("stop")
 
     def estop(self, reason: int = 0) -> None:
-        """Emergency stop: motors disabled, latched until :meth:`clear_faults`."""
+        """Emergency stop: motors disabled, latched until :meth:`clear_faults`. After a rig
+        thread failed, the ESTOP is still sent (best effort) before the fault is raised."""
+        if self._connected and self._dead is not None:
+            try:
+                self._send_estop(reason)
+            except Exception:   # noqa: BLE001 - the link is gone; the fault says so
+                pass
+            raise self._dead
         self._require()
         with self._lock:
             self._send_estop(reason)
@@ -274,12 +285,29 @@ class Rig(abc.ABC):
                 self._send_stop()
                 self.safety.hold(self._latest().positions)
 
-    def _on_frame(self, frame: RigFrame) -> None:
-        """Run the frame checks and log the frame (implementations call this per frame)."""
+    def _on_frame(self, frame: RigFrame, raw_state: int | None = None) -> None:
+        """Run the frame checks and log the frame (implementations call this per frame);
+        send the safety layer's requests (tendon back-off, soft-limit stop) at once."""
         if self.recorder is not None:
             self.recorder.frame(frame)
         with self._ev_lock:
-            self._take_events(self.safety.check_frame(frame))
+            self._take_events(self.safety.check_frame(frame, raw_state))
+            req = self.safety.take_requests()
+            if req and self._connected and frame.state != DeviceState.ESTOP:
+                n = len(self.axes)
+                modes = [AxisMode.KEEP] * n
+                values = np.zeros(n)
+                for i, x in req.items():
+                    modes[i], values[i] = AxisMode.POSITION, x
+                    self.safety.modes[i] = AxisMode.POSITION
+                    self.safety.targets[i] = x
+                cid = self._next_command_id
+                self._next_command_id += 1
+                self._send_setpoint(cid, modes, values, wait=False)
+                if self.recorder is not None:
+                    vals = tuple(float(x) for x in values)
+                    self.recorder.command(RigCommand(cid, frame.t, self.axes, tuple(modes),
+                                                     vals, vals, kind="safety"))
 
 
 class Tracker(abc.ABC):

@@ -74,6 +74,8 @@ class FaultCode(enum.IntEnum):
     PROTOCOL = 10
     SENSOR_RANGE = 11
     DRIVER = 12
+    SENSOR = 13             # device / host: implausible sensor (non-finite, negative, stuck,
+                            # encoder out of travel or jumping, time backwards, unknown state)
 
 
 class Severity(enum.IntEnum):
@@ -88,6 +90,7 @@ class AckStatus(enum.IntEnum):
     REJECTED_STATE = 1      # not accepted in the current state (IDLE, FAULT, ESTOP)
     REJECTED_LIMIT = 2      # beyond a device limit (travel, speed)
     BAD_REQUEST = 3         # wrong axis count, unknown mode
+    STALE_SEQ = 4           # replayed or out-of-order seq: refused and counted
 
 
 NO_AXIS = 0xFF

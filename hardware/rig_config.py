@@ -29,6 +29,7 @@ V); this module is the one place that parses it. Keys (``*`` = required)::
                     hysteresis_stroke_um: 40, time_constant_ms: 15, position_gain_per_s: 25}
       safety: {tension_ceiling_n: null, heartbeat_timeout_ms: 200, frame_timeout_ms: 200,
                stall_time_ms: 300, stall_distance_um: 3, stall_error_um: 20,
+               stall_distance_counts: null, stall_error_counts: null,
                slack_stroke_mm: 1.0, slack_tension_n: 0.05, collapse_fraction: 0.5,
                collapse_window_ms: 50, collapse_min_n: 0.5, on_violation: clamp}
 
@@ -38,6 +39,28 @@ An axis named like a tendon of the robot drives that tendon's stroke; an axis na
 acceleration; an axis's unit is m, or rad for ``base_roll``). Per-sensor ``offset_v`` /
 ``gain_n_per_v`` are the calibration: ``F = gain_n_per_v * (signal_v - offset_v)``; when absent
 they follow from ``sensitivity_mv_per_n`` and ``amplifier_gain``.
+
+Limits are limits: every safety number is bounded by a physical or rated value and refused
+beyond it (one-line :class:`~hardware.errors.RigConfigError` naming the key):
+
+* ``tension_ceiling_n`` in (0, min(sensor full scale as tension, each sensed tendon's
+  ``max_tension``)]; ``range_n`` <= :data:`SENSOR_RATED_FORCE_N` (the FSS015's 15 N, 7.7 N of
+  tension); the sensor's full-scale signal must stay below the ADC rail
+  (:data:`ADC_RAIL_V`), and each calibration gain within a factor
+  :data:`CAL_GAIN_FACTOR` of the datasheet gain;
+* ``heartbeat_timeout_ms``, ``frame_timeout_ms``, ``stall_time_ms`` in
+  :data:`WATCHDOG_RANGE_MS` ([50, 1000] ms, the device's accepted range, PROTOCOL.md);
+* ``frame_rate_hz`` in [:data:`MIN_FRAME_RATE_HZ`, what the reference link carries]
+  (:func:`max_frame_rate`: 80 % of a 1 Mbaud 8N1 link for FRAMEs of this axis and sensor
+  count) and at least 5 frames per ``frame_timeout_ms``;
+* the motor's speed (``motor_max_speed_rpm * gear_ratio``) <= :data:`MOTOR_RATED_RPM`;
+  acceleration reaches that speed in no less than 10 ms;
+* every axis' travel in encoder counts inside the wire's i32 (and ``tendon_min_stroke_mm``
+  no further below zero than the shortest tendon stroke); base roll within +-180 deg;
+* stall thresholds in encoder counts of each axis (``stall_error_counts`` above the device's
+  one-count position dead band plus one count of quantisation; default: the um values on the
+  tendon drive's encoder, 18 and 119 counts); slack and collapse thresholds inside the sensor
+  range.
 """
 
 from __future__ import annotations
@@ -55,6 +78,35 @@ AXIS_BASE_INSERTION = "base_insertion"
 AXIS_BASE_ROLL = "base_roll"
 _TRANSLATION_SUFFIX = "_translation"
 
+# Rated and physical bounds of the safety numbers (see the module docstring).
+SENSOR_RATED_FORCE_N = 15.0         # Honeywell FSS015 full scale (7.7 N of tension at 52 deg)
+ADC_RAIL_V = 3.3                    # amplifier output / ADC input range is 0..3.3 V
+CAL_GAIN_FACTOR = 2.0               # a per-sensor gain further off the datasheet is a typo
+WATCHDOG_RANGE_MS = (50.0, 1000.0)  # host/device watchdogs the device accepts (PROTOCOL.md)
+MIN_FRAME_RATE_HZ = 50.0            # slowest FRAME stream the device serves (PROTOCOL.md)
+MAX_DEVICE_FRAME_RATE_HZ = 1000.0   # fastest (one FRAME per 1 ms control step)
+REFERENCE_BAUD = 1_000_000          # reference link (8N1: 10 bits a byte)
+LINK_SHARE = 0.8                    # share of the link FRAMEs may use (ACKs, FAULTs, slack)
+MOTOR_RATED_RPM = 33_000.0          # micro metal gearmotor's no-load motor speed at 12 V
+                                    # (ASSUMPTION, Pololu HPCB class); output rpm * gear ratio
+MIN_TIME_TO_SPEED_S = 0.01          # a gearmotor cannot reach full speed in less than 10 ms
+BASE_RATED_SPEED_MM_S = 10.0        # base insertion stage (ASSUMPTION: its rating)
+BASE_RATED_ROLL_DEG_S = 180.0       # base roll stage (ASSUMPTION: its rating)
+I32_MAX = 2**31 - 1
+STALL_DEAD_BAND_COUNTS = 1          # the device's position-loop dead band
+
+
+def frame_wire_bytes(n_axes: int, n_sensors: int) -> int:
+    """Bytes of one FRAME on the wire (header, body, CRC, COBS code bytes, delimiter)."""
+    payload = 4 + 24 + 4 * (n_axes + n_sensors)
+    raw = payload + 2
+    return raw + 1 + raw // 254 + 1
+
+
+def max_frame_rate(n_axes: int, n_sensors: int, baud: int = REFERENCE_BAUD) -> float:
+    """Fastest FRAME stream, Hz, that ``LINK_SHARE`` of a ``baud`` 8N1 link carries."""
+    return LINK_SHARE * baud / 10.0 / frame_wire_bytes(n_axes, n_sensors)
+
 _TOP_REQUIRED = {"gear_ratio", "encoder_counts_per_motor_rev", "lead_screw_pitch_mm",
                  "motor_max_speed_rpm", "max_acceleration_rpm_per_s", "translation_travel_mm",
                  "axes", "tension_sensor"}
@@ -66,7 +118,8 @@ _SENSOR_OPTIONAL = {"sensitivity_mv_per_n", "offset_v", "noise_mv", "sensors"}
 _DRIVE_KEYS = {"compliance_um_per_n", "backlash_um", "friction", "hysteresis_stroke_um",
                "time_constant_ms", "position_gain_per_s"}
 _SAFETY_KEYS = {"tension_ceiling_n", "heartbeat_timeout_ms", "frame_timeout_ms", "stall_time_ms",
-                "stall_distance_um", "stall_error_um", "slack_stroke_mm", "slack_tension_n",
+                "stall_distance_um", "stall_error_um", "stall_distance_counts",
+                "stall_error_counts", "slack_stroke_mm", "slack_tension_n",
                 "collapse_fraction", "collapse_window_ms", "collapse_min_n", "on_violation"}
 
 
@@ -164,6 +217,8 @@ class SafetyConfig:
     """Limits and detector thresholds of :mod:`hardware.safety` (SI units).
 
     tension_ceiling : N or None (None: min of sensor range and each tendon's max_tension);
+    stall_distance_counts, stall_error_counts : encoder counts of each axis (the stall check
+    works per axis in counts, so a rotary axis gets a meaningful threshold);
     on_violation : ``"clamp"`` (clamp and log a fault event) or ``"refuse"`` (raise and log).
     """
 
@@ -173,6 +228,8 @@ class SafetyConfig:
     stall_time: float = 0.3
     stall_distance: float = 3e-6
     stall_error: float = 20e-6
+    stall_distance_counts: float = 18.0
+    stall_error_counts: float = 119.0
     slack_stroke: float = 1.0e-3
     slack_tension: float = 0.05
     collapse_fraction: float = 0.5
@@ -274,6 +331,15 @@ def _num(d: Mapping, key: str, where: str, default: Any = None, *, positive: boo
     return float(v)
 
 
+def _within(field: str, v: float, lo: float, hi: float, why: str, source: str,
+            unit: str = "") -> float:
+    """``v`` (file units) inside [lo, hi], else a one-line error naming ``field`` and why."""
+    if not lo <= v <= hi:
+        u = f" {unit}" if unit else ""
+        raise RigConfigError(field, f"{v!r}{u} is outside [{lo:g}, {hi:g}]{u} ({why})", source)
+    return v
+
+
 def _keys(d: Any, where: str, required: set, optional: set, source: str) -> Mapping:
     if not isinstance(d, Mapping):
         raise RigConfigError(where.rstrip("."), f"must be a mapping, got {type(d).__name__}",
@@ -315,6 +381,12 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
     min_stroke = _num(d, "tendon_min_stroke_mm", "", -0.5, source=source) * 1e-3
     if min_stroke > 0:
         raise RigConfigError("tendon_min_stroke_mm", "must be <= 0", source)
+    _within("motor_max_speed_rpm", rpm, 0.0, MOTOR_RATED_RPM / gear,
+            f"the motor's rated {MOTOR_RATED_RPM:.0f} rpm over the gear ratio {gear:g}",
+            source, "rpm")
+    _within("max_acceleration_rpm_per_s", rpm_s, 0.0, rpm / MIN_TIME_TO_SPEED_S,
+            f"a gearmotor needs >= {MIN_TIME_TO_SPEED_S * 1e3:.0f} ms to reach full speed",
+            source, "rpm/s")
 
     axes_raw = d["axes"]
     if not isinstance(axes_raw, list | tuple) or not axes_raw or \
@@ -329,6 +401,24 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
             axes.append(base[name])
         else:
             axes.append(_axis(name, robot, travel, min_stroke, source))
+    tendon_strokes = [a.max for a in axes if a.kind == AXIS_TENDON]
+    if tendon_strokes:
+        _within("tendon_min_stroke_mm", min_stroke * 1e3, -min(tendon_strokes) * 1e3, 0.0,
+                "no further below taut zero than the shortest tendon stroke", source, "mm")
+    cpm_drive = cpr * gear / lead
+    for a in axes:
+        cpu = a.counts_per_unit or cpm_drive
+        reach = max(abs(a.min), abs(a.max)) * cpu
+        if reach > I32_MAX:
+            key = {AXIS_BASE_INSERTION: "base_stage.insertion_travel_mm",
+                   AXIS_BASE_ROLL: "base_stage.roll_range_deg",
+                   AXIS_TRANSLATION: "translation_travel_mm"}.get(a.kind,
+                                                                  "tendon_min_stroke_mm")
+            raise RigConfigError(key, f"axis {a.name}: travel of {reach:.3g} counts does not "
+                                 "fit the wire's i32 positions", source)
+        if (a.max_speed or rpm / 60.0 * lead) * cpu > I32_MAX:
+            raise RigConfigError("motor_max_speed_rpm", f"axis {a.name}: speed does not fit "
+                                 "the wire's i32 counts/s", source)
 
     ts = _keys(d["tension_sensor"], "tension_sensor.", _SENSOR_REQUIRED, _SENSOR_OPTIONAL,
                source)
@@ -359,8 +449,26 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
                 s["axis"], _num(s, "offset_v", sw, offset, source=source),
                 _num(s, "gain_n_per_v", sw, nominal_gain, positive=True, source=source)))
         sensors = tuple(sensors)
+    range_n = _within(f"{w}range_n", _num(ts, "range_n", w, positive=True, source=source),
+                      0.0, SENSOR_RATED_FORCE_N, "the force sensor's rated full scale", source,
+                      "N")
+    if range_n <= 0:
+        raise RigConfigError(f"{w}range_n", "must be > 0", source)
+    for i, c in enumerate(sensors):
+        sw = f"{w}sensors[{i}]." if sensors_raw is not None else w
+        _within(f"{sw}offset_v", c.offset, 0.0, ADC_RAIL_V, "the amplifier's output range",
+                source, "V")
+        _within(f"{sw}gain_n_per_v", c.gain, nominal_gain / CAL_GAIN_FACTOR,
+                nominal_gain * CAL_GAIN_FACTOR, "within a factor "
+                f"{CAL_GAIN_FACTOR:g} of the datasheet gain 1/(sensitivity * amplifier_gain)",
+                source, "N/V")
+        full = range_n / c.gain + c.offset
+        if full > ADC_RAIL_V:
+            raise RigConfigError(f"{sw}gain_n_per_v", f"full scale {range_n:g} N reads "
+                                 f"{full:.2f} V, beyond the {ADC_RAIL_V} V ADC rail: the "
+                                 "tension ceiling could not be seen", source)
     tension = TensionSensorConfig(
-        gamma=gamma, range=_num(ts, "range_n", w, positive=True, source=source),
+        gamma=gamma, range=range_n,
         amplifier_gain=amp, lowpass_hz=_num(ts, "lowpass_hz", w, positive=True, source=source),
         sensitivity=sens, offset=offset,
         noise=_num(ts, "noise_mv", w, 2.0, source=source) * 1e-3, sensors=sensors)
@@ -384,33 +492,79 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
     b = SafetyConfig()
     w = "safety."
     ceiling = _num(sf, "tension_ceiling_n", w, None, allow_none=True, source=source)
+    t_range = tension.tension_range
+    rated = min([t_range] + [a.max_tension for a in axes if a.kind == AXIS_TENDON
+                             and a.name in {c.axis for c in sensors}])
+    if ceiling is not None:
+        _within(f"{w}tension_ceiling_n", ceiling, 0.0, rated, "the tension sensor's full "
+                f"scale ({t_range:.2f} N of tension) and each tendon's max_tension", source, "N")
+        if ceiling <= 0:
+            raise RigConfigError(f"{w}tension_ceiling_n", "must be > 0", source)
     policy = sf.get("on_violation", b.on_violation)
     if policy not in ("clamp", "refuse"):
         raise RigConfigError(f"{w}on_violation", "must be 'clamp' or 'refuse'", source)
 
-    def ms(key, default_s):
-        return _num(sf, key, w, default_s * 1e3, positive=True, source=source) * 1e-3
+    def ms(key, default_s, lo=WATCHDOG_RANGE_MS[0], hi=WATCHDOG_RANGE_MS[1],
+           why="the watchdog range the device accepts"):
+        v = _num(sf, key, w, default_s * 1e3, positive=True, source=source)
+        return _within(f"{w}{key}", v, lo, hi, why, source, "ms") * 1e-3
 
     def um(key, default_m):
         return _num(sf, key, w, default_m * 1e6, positive=True, source=source) * 1e-6
 
+    stall_distance = um("stall_distance_um", b.stall_distance)
+    stall_error = um("stall_error_um", b.stall_error)
+    # the stall check works in counts of each axis; the um keys are on the tendon drive
+    sd_c = _num(sf, "stall_distance_counts", w, None, allow_none=True, source=source)
+    se_c = _num(sf, "stall_error_counts", w, None, allow_none=True, source=source)
+    sd_c = round(stall_distance * cpm_drive) if sd_c is None else sd_c
+    se_c = round(stall_error * cpm_drive) if se_c is None else se_c
+    floor = STALL_DEAD_BAND_COUNTS + 1
+    key_d = "stall_distance_counts" if "stall_distance_counts" in sf else "stall_distance_um"
+    key_e = "stall_error_counts" if "stall_error_counts" in sf else "stall_error_um"
+    _within(f"{w}{key_d}", sd_c, floor, 1e5, f"at least {floor} encoder counts (one count of "
+            "quantisation plus the position loop's dead band)", source, "counts")
+    _within(f"{w}{key_e}", se_c, floor + 1, 1e6, "above the device's one-count position dead "
+            "band and quantisation, or it demands motion the device never makes", source,
+            "counts")
+    slack_stroke = _num(sf, "slack_stroke_mm", w, b.slack_stroke * 1e3, positive=True,
+                        source=source)
+    if tendon_strokes:
+        _within(f"{w}slack_stroke_mm", slack_stroke, 0.0, max(tendon_strokes) * 1e3,
+                "no longer than the longest tendon stroke", source, "mm")
+    slack_tension = _within(f"{w}slack_tension_n", _num(
+        sf, "slack_tension_n", w, b.slack_tension, positive=True, source=source), 0.0,
+        0.1 * t_range, "at most a tenth of the sensor's tension range", source, "N")
+    collapse_min = _within(f"{w}collapse_min_n", _num(
+        sf, "collapse_min_n", w, b.collapse_min, positive=True, source=source), 0.0, t_range,
+        "inside the sensor's tension range", source, "N")
+    collapse_fraction = _within(f"{w}collapse_fraction", _num(
+        sf, "collapse_fraction", w, b.collapse_fraction, positive=True, source=source), 0.0,
+        1.0, "a fraction of the tension", source)
+    heartbeat = ms("heartbeat_timeout_ms", b.heartbeat_timeout)
+    frame_timeout = ms("frame_timeout_ms", b.frame_timeout)
     safety = SafetyConfig(
         tension_ceiling=ceiling,
-        heartbeat_timeout=ms("heartbeat_timeout_ms", b.heartbeat_timeout),
-        frame_timeout=ms("frame_timeout_ms", b.frame_timeout),
+        heartbeat_timeout=heartbeat,
+        frame_timeout=frame_timeout,
         stall_time=ms("stall_time_ms", b.stall_time),
-        stall_distance=um("stall_distance_um", b.stall_distance),
-        stall_error=um("stall_error_um", b.stall_error),
-        slack_stroke=_num(sf, "slack_stroke_mm", w, b.slack_stroke * 1e3, positive=True,
-                          source=source) * 1e-3,
-        slack_tension=_num(sf, "slack_tension_n", w, b.slack_tension, positive=True,
-                           source=source),
-        collapse_fraction=_num(sf, "collapse_fraction", w, b.collapse_fraction, positive=True,
-                               source=source),
-        collapse_window=ms("collapse_window_ms", b.collapse_window),
-        collapse_min=_num(sf, "collapse_min_n", w, b.collapse_min, positive=True,
-                          source=source),
+        stall_distance=stall_distance,
+        stall_error=stall_error,
+        stall_distance_counts=float(sd_c),
+        stall_error_counts=float(se_c),
+        slack_stroke=slack_stroke * 1e-3,
+        slack_tension=slack_tension,
+        collapse_fraction=collapse_fraction,
+        collapse_window=ms("collapse_window_ms", b.collapse_window, 10.0, 1000.0,
+                           "a window of the tension history"),
+        collapse_min=collapse_min,
         on_violation=policy)
+    n_sens = len(sensors)
+    rate_hi = min(MAX_DEVICE_FRAME_RATE_HZ, max_frame_rate(len(axes), n_sens))
+    rate_lo = max(MIN_FRAME_RATE_HZ, 5.0 / frame_timeout)
+    _within("frame_rate_hz", rate, rate_lo, rate_hi, f"at least 5 frames per "
+            f"frame_timeout_ms, at most what a 1 Mbaud link carries for {len(axes)} axes and "
+            f"{n_sens} sensors (and the device's 1 kHz)", source, "Hz")
 
     # output-shaft rpm -> carriage m/s
     return RigConfig(
@@ -443,10 +597,18 @@ def _base_stage(raw, accel_per_speed: float, counts_per_turn: float,
     lo, hi = pair("insertion_travel_mm", [0.0, 40.0])
     lead = _num(b, "insertion_lead_mm", w, 2.0, positive=True, source=source) * 1e-3
     v_ins = _num(b, "insertion_max_speed_mm_per_s", w, 5.0, positive=True, source=source) * 1e-3
+    _within(f"{w}insertion_max_speed_mm_per_s", v_ins * 1e3, 0.0, BASE_RATED_SPEED_MM_S,
+            "the base stage's rated speed (ASSUMPTION)", source, "mm/s")
     rlo, rhi = pair("roll_range_deg", [-180.0, 180.0])
+    _within(f"{w}roll_range_deg", rlo, -180.0, 180.0, "at most half a turn either way", source,
+            "deg")
+    _within(f"{w}roll_range_deg", rhi, -180.0, 180.0, "at most half a turn either way", source,
+            "deg")
     cpd = _num(b, "roll_counts_per_deg", w, 100.0, positive=True, source=source)
-    v_roll = math.radians(_num(b, "roll_max_speed_deg_per_s", w, 20.0, positive=True,
-                               source=source))
+    v_roll = math.radians(_within(f"{w}roll_max_speed_deg_per_s", _num(
+        b, "roll_max_speed_deg_per_s", w, 20.0, positive=True, source=source), 0.0,
+        BASE_RATED_ROLL_DEG_S, "the roll stage's rated speed (ASSUMPTION)", source,
+        "deg/s"))
     cpm = counts_per_turn / lead            # the tendon drive's motor on the stage lead screw
     return {
         AXIS_BASE_INSERTION: AxisConfig(AXIS_BASE_INSERTION, AXIS_BASE_INSERTION,

@@ -6,53 +6,69 @@ sensor saturation, motor stall, tendon slack). Every clamp or refusal is returne
 :class:`~hardware.frames.FaultEvent`; nothing is clamped silently. The rig decides what to do
 with the events: severity FAULT makes it hold and latch until ``clear_faults()``.
 
-:class:`Watchdog` is the timer of both watchdogs (device: host heartbeat; host: device frames).
+Sensor plausibility (``SENSOR`` faults, :class:`SensorMonitor`): a non-finite or negative
+tension signal, a stuck signal, encoder counts outside the axis' travel or jumping faster than
+the axis can move, device time running backwards and an unknown device state latch a fault and
+refuse motion while they last. The tension ceiling is *predictive*: a tendon is stopped when the
+tension it will reach at rest (stopping distance at the acceleration limit and the sensor and
+motor lags, times the measured stiffness) reaches the ceiling less a margin; a tension above the
+ceiling makes the rig back that tendon off until it is below. Velocity commands are stopped at
+the soft travel limits with an event.
 """
 
 from __future__ import annotations
 
 import collections
 import math
-from collections.abc import Callable
 
 import numpy as np
 
-from hardware.errors import SafetyViolation
+from hardware.errors import ProtocolError, SafetyViolation
 from hardware.frames import FaultEvent, RigFrame
 from hardware.protocol import AxisMode, DeviceState, FaultCode, Severity
 from hardware.rig_config import AXIS_TENDON, RigConfig
 
+#: The ceiling stop aims at this fraction below the ceiling (sensor gain error, +-2 % RMS).
+CEILING_MARGIN = 0.03
+#: A tension below -NEGATIVE_FRACTION x the sensor's tension range is a broken sensor.
+NEGATIVE_FRACTION = 0.05
+#: Encoder counts further than this fraction of the travel span beyond a limit are impossible.
+TRAVEL_MARGIN_FRACTION = 0.1
+#: A signal bit-identical for this long while its tendon moved STUCK_STROKE under tension.
+STUCK_TIME = 0.5
+STUCK_STROKE = 0.1e-3
+#: Window over which velocity and stiffness near the ceiling are estimated, s.
+RATE_WINDOW = 0.03
+#: Extra reaction time of the host -> device stop path (a link round trip), s.
+STOP_LATENCY = 0.004
 
-class Watchdog:
-    """Fires when ``kick()`` has not been called for ``timeout`` seconds of ``clock()``.
 
-    ``expired()`` is True once the timeout has passed since the last kick (and stays True
-    until the next kick). A watchdog that was never kicked does not fire (``armed`` False).
+def validate_frame_shape(msg, n_axes: int, n_sensors: int, where: str = "device") -> None:
+    """Raise :class:`ProtocolError` unless a wire FRAME has ``n_axes`` counts and
+    ``n_sensors`` signals (the counts of the session's VERSION / the rig file)."""
+    if len(msg.counts) != n_axes or len(msg.signals) != n_sensors:
+        raise ProtocolError(f"{where}: FRAME with {len(msg.counts)} axes and "
+                            f"{len(msg.signals)} sensors, the session has {n_axes} and "
+                            f"{n_sensors}; the link or the firmware is wrong")
+
+
+class StuckDetector:
+    """A signal that stays bit-identical while its axis moves ``stroke`` (m) for ``period`` s.
+
+    ``update(t, signal, position, loaded)`` returns True while the signal is stuck; ``loaded``
+    False (tendon slack, where the tension does not change) resets the detector.
     """
 
-    def __init__(self, timeout: float, clock: Callable[[], float]):
-        if not timeout > 0:
-            raise ValueError("watchdog timeout must be > 0 s")
-        self.timeout = float(timeout)
-        self._clock = clock
-        self._last: float | None = None
+    def __init__(self, period: float = STUCK_TIME, stroke: float = STUCK_STROKE):
+        self.period, self.stroke = period, stroke
+        self._ref: tuple[float, float, float] | None = None     # (t, signal, position)
 
-    def kick(self) -> None:
-        self._last = self._clock()
-
-    def disarm(self) -> None:
-        self._last = None
-
-    @property
-    def armed(self) -> bool:
-        return self._last is not None
-
-    def age(self) -> float:
-        """Seconds since the last kick (inf if never kicked)."""
-        return math.inf if self._last is None else self._clock() - self._last
-
-    def expired(self) -> bool:
-        return self._last is not None and self._clock() - self._last > self.timeout
+    def update(self, t: float, signal: float, position: float, loaded: bool = True) -> bool:
+        ref = self._ref
+        if ref is None or signal != ref[1] or not loaded:
+            self._ref = (t, signal, position)
+            return False
+        return t - ref[0] >= self.period and abs(position - ref[2]) >= self.stroke
 
 
 class SafetySupervisor:
@@ -65,6 +81,10 @@ class SafetySupervisor:
         command beyond a travel or speed limit is clamped and a WARNING event is returned; with
         refuse :class:`SafetyViolation` is raised (the event is attached and also returned by
         :meth:`drain`).
+
+    Besides events, :meth:`check_frame` may leave *safety requests* (axis index -> position
+    setpoint, m) for the rig to send at once (:meth:`take_requests`): a tendon backed off below
+    its ceiling, a velocity axis stopped at its soft limit.
     """
 
     def __init__(self, cfg: RigConfig, policy: str | None = None, source: str = "host"):
@@ -76,22 +96,41 @@ class SafetySupervisor:
         n = len(cfg.axes)
         self._lo = np.array([a.min for a in cfg.axes])
         self._hi = np.array([a.max for a in cfg.axes])
+        self._cpu = cfg.axis_counts_per_unit
         self._vmax_axis = cfg.axis_max_speed
+        self._amax_axis = cfg.axis_max_acceleration
         self._vmax = cfg.max_speed
         self._sensor_axes = cfg.sensor_axes
         self._ceiling = np.array([cfg.tension_ceiling(cfg.axes[i].name)
                                   for i in self._sensor_axes])
-        self._over = np.zeros(len(self._sensor_axes), bool)
-        self._saturated = np.zeros(len(self._sensor_axes), bool)
+        self._neg = NEGATIVE_FRACTION * cfg.tension_sensor.tension_range
+        ts = cfg.tension_sensor
+        # the reading lags the tension by the RC low-pass; the motor lags its reference
+        self._lag = (1.0 / (2 * math.pi * ts.lowpass_hz) + cfg.drive_train.time_constant
+                     + STOP_LATENCY)
+        ns = len(self._sensor_axes)
+        self._over = np.zeros(ns, bool)
+        self._saturated = np.zeros(ns, bool)
+        self._stiff = np.zeros(ns)                      # dT/dx near the present stroke, N/m
+        self._rate_hist = [collections.deque() for _ in range(ns)]
+        self._below = [None] * ns                       # stroke last seen under the ceiling
+        self._release_t = np.full(ns, -math.inf)
         # commanded state (for stall detection)
         self.modes = [AxisMode.POSITION] * n
         self.targets = np.full(n, np.nan)
         self._stall_ref: list[tuple[float, float] | None] = [None] * n
+        self._limit_stopped = np.zeros(n, bool)
         # slack detection
-        self._slack_ref = [None] * len(self._sensor_axes)
-        self._slack_reported = np.zeros(len(self._sensor_axes), bool)
+        self._slack_ref = [None] * ns
+        self._slack_reported = np.zeros(ns, bool)
         self._history = [collections.deque() for _ in self._sensor_axes]
+        # sensor plausibility
+        self._stuck = [StuckDetector() for _ in range(ns)]
+        self.sensor_bad: dict[str, str] = {}            # key -> message, while implausible
+        self._last_t: float | None = None
+        self._last_pos: np.ndarray | None = None
         self._pending: list[FaultEvent] = []
+        self._requests: dict[int, float] = {}
 
     # -- events ---------------------------------------------------------------------------
     def _event(self, t, code, severity, message, axis=None, value=math.nan, limit=math.nan):
@@ -105,6 +144,11 @@ class SafetySupervisor:
         out, self._pending = self._pending, []
         return out
 
+    def take_requests(self) -> dict[int, float]:
+        """Position setpoints (axis index -> m) the rig must send now (back-offs, limit stops)."""
+        out, self._requests = self._requests, {}
+        return out
+
     # -- commands -------------------------------------------------------------------------
     def check_command(self, modes, values, positions, t: float) -> np.ndarray:
         """Check a setpoint command; return the values to apply, (n_axes,) SI.
@@ -115,14 +159,20 @@ class SafetySupervisor:
         Raises
         ------
         SafetyViolation
-            Non-finite value, a stroke increase on a tendon above its tension ceiling, or
-            (policy refuse) a travel or speed limit exceeded. The event is also queued.
+            Non-finite value, a stroke increase on a tendon above its tension ceiling, any
+            motion while a sensor is implausible (SENSOR), or (policy refuse) a travel or
+            speed limit exceeded. The event is also queued.
         """
         cfg = self.cfg
         vals = np.array(values, dtype=float)
         n = len(cfg.axes)
         if vals.shape != (n,) or len(modes) != n:
             raise SafetyViolation(f"command needs {n} axis values, got {vals.shape}")
+        if self.sensor_bad and any(m != AxisMode.KEEP for m in modes):
+            key, msg = next(iter(self.sensor_bad.items()))
+            ev = self._event(t, FaultCode.SENSOR, Severity.WARNING,
+                             f"motion refused while a sensor is implausible ({msg})")
+            raise SafetyViolation(ev.message, ev)
         out = vals.copy()
         for i, (mode, v) in enumerate(zip(modes, vals, strict=True)):
             if mode == AxisMode.KEEP:
@@ -137,7 +187,7 @@ class SafetySupervisor:
                 increases = (v > positions[i]) if mode == AxisMode.POSITION else (v > 0)
                 if self._over[k] and increases:
                     ev = self._event(t, FaultCode.TENSION_LIMIT, Severity.WARNING,
-                                     f"{ax.name}: tension above its ceiling "
+                                     f"{ax.name}: tension at its ceiling "
                                      f"{self._ceiling[k]:.2f} N; only releasing is allowed",
                                      ax.name, v, self._ceiling[k])
                     raise SafetyViolation(ev.message, ev)
@@ -167,6 +217,7 @@ class SafetySupervisor:
             self.modes[i] = AxisMode(mode)
             self.targets[i] = out[i]
             self._stall_ref[i] = None
+            self._limit_stopped[i] = False
         return out
 
     def hold(self, positions) -> None:
@@ -175,25 +226,39 @@ class SafetySupervisor:
         self.targets = np.array(positions, dtype=float)
         self._stall_ref = [None] * len(self.cfg.axes)
 
+    def _set_target(self, i: int, x: float) -> None:
+        x = min(max(x, self._lo[i]), self._hi[i])
+        self.modes[i] = AxisMode.POSITION
+        self.targets[i] = x
+        self._stall_ref[i] = None
+        self._requests[i] = x
+
     # -- frames ---------------------------------------------------------------------------
-    def check_frame(self, frame: RigFrame) -> list[FaultEvent]:
+    def _sensor(self, t: float, key: str, bad: bool, message: str, axis=None,
+                value=math.nan) -> None:
+        """Track one plausibility condition; a SENSOR FAULT event when it turns bad."""
+        if bad and key not in self.sensor_bad:
+            self.sensor_bad[key] = message
+            self._event(t, FaultCode.SENSOR, Severity.FAULT, f"{message}; holding", axis, value)
+        elif not bad:
+            self.sensor_bad.pop(key, None)
+
+    def check_frame(self, frame: RigFrame, raw_state: int | None = None) -> list[FaultEvent]:
         """Check one frame; return its new events (the caller takes them; :meth:`drain`
-        returns only events of :meth:`check_command`)."""
+        returns only events of :meth:`check_command`). ``raw_state`` is the wire's state
+        byte (an unknown state is a SENSOR fault)."""
         start = len(self._pending)
         t = frame.t
         sf = self.cfg.safety
+        self._check_plausible(frame, raw_state)
         tens = frame.tensions
         forces = frame.forces
         for k, i in enumerate(self._sensor_axes):
             name = self.cfg.axes[i].name
-            T = tens[k]
-            if T > self._ceiling[k] and not self._over[k]:
-                self._over[k] = True
-                self._event(t, FaultCode.TENSION_LIMIT, Severity.FAULT,
-                            f"{name}: tension {T:.2f} N above the ceiling "
-                            f"{self._ceiling[k]:.2f} N; holding", name, T, self._ceiling[k])
-            elif self._over[k] and T < 0.95 * self._ceiling[k]:
-                self._over[k] = False
+            T = float(tens[k])
+            if not math.isfinite(T) or T < -self._neg or f"encoder:{name}" in self.sensor_bad:
+                continue                                    # SENSOR fault already raised
+            self._check_ceiling(k, i, name, t, float(frame.positions[i]), T)
             rng = self.cfg.tension_sensor.range
             if forces[k] > rng and not self._saturated[k]:
                 self._saturated[k] = True
@@ -203,20 +268,129 @@ class SafetySupervisor:
             elif self._saturated[k] and forces[k] < 0.95 * rng:
                 self._saturated[k] = False
             self._check_slack(k, name, t, frame.positions[i], T, sf)
-        if frame.state == DeviceState.ACTIVE:
+        if frame.state == DeviceState.ACTIVE and not self.sensor_bad:
+            self._check_soft_limits(frame)
             self._check_stall(frame, sf)
         new = self._pending[start:]
         del self._pending[start:]          # handed to the caller, not again by drain()
         return new
 
+    def _check_plausible(self, frame: RigFrame, raw_state: int | None) -> None:
+        t = frame.t
+        if raw_state is not None:
+            known = raw_state in {int(s) for s in DeviceState}
+            self._sensor(t, "state", not known, f"device reports unknown state {raw_state}",
+                         value=raw_state)
+        last = self._last_t
+        self._sensor(t, "time", last is not None and t < last,
+                     f"device time ran backwards ({last if last is not None else 0:.6f} s -> "
+                     f"{t:.6f} s)", value=t)
+        pos = np.asarray(frame.positions, dtype=float)
+        span = self._hi - self._lo
+        lo = self._lo - TRAVEL_MARGIN_FRACTION * span
+        hi = self._hi + TRAVEL_MARGIN_FRACTION * span
+        if self._last_pos is not None and last is not None:
+            dt = max(t - last, 2.0 / self.cfg.frame_rate)
+            step = 2.0 * self._vmax_axis * dt + 4.0 / self._cpu
+            jump = np.abs(pos - self._last_pos) > step
+        else:
+            jump = np.zeros(len(pos), bool)
+        for i, ax in enumerate(self.cfg.axes):
+            out = not lo[i] <= pos[i] <= hi[i]
+            self._sensor(t, f"encoder:{ax.name}", bool(out or jump[i]),
+                         f"{ax.name}: encoder reads {int(frame.counts[i])} counts "
+                         + ("outside its travel" if out else "after an impossible jump"),
+                         ax.name, pos[i])
+        self._last_pos = pos
+        if last is None or t >= last:
+            self._last_t = t
+        for k, i in enumerate(self._sensor_axes):
+            name = self.cfg.axes[i].name
+            sig = float(frame.signals[k])
+            T = float(frame.tensions[k])
+            if not math.isfinite(sig):
+                self._sensor(t, f"signal:{name}", True,
+                             f"{name}: tension signal is {sig!r}", name, sig)
+                continue
+            if T < -self._neg:
+                self._sensor(t, f"signal:{name}", True,
+                             f"{name}: tension {T:.2f} N is negative beyond "
+                             f"-{self._neg:.2f} N (sensor, wire or offset broken)", name, T)
+                continue
+            stuck = self._stuck[k].update(t, sig, float(pos[i]),
+                                          loaded=T > self.cfg.safety.slack_tension)
+            self._sensor(t, f"signal:{name}", stuck,
+                         f"{name}: tension signal stuck at {sig:.4f} V while the tendon "
+                         "moved", name, sig)
+
+    def _check_ceiling(self, k: int, i: int, name: str, t: float, x: float, T: float) -> None:
+        """Predictive ceiling: stop where the tension at rest would reach the ceiling less
+        CEILING_MARGIN; above the ceiling, back the tendon off until below."""
+        ceil = self._ceiling[k]
+        h = self._rate_hist[k]
+        h.append((t, x, T))
+        while h and t - h[0][0] > RATE_WINDOW:
+            h.popleft()
+        t0, x0, T0 = h[0]
+        v = (x - x0) / (t - t0) if t > t0 else 0.0
+        if abs(x - x0) * self._cpu[i] >= 5:
+            slope = (T - T0) / (x - x0)
+            if slope > 0:
+                self._stiff[k] = slope
+        if T < (1 - CEILING_MARGIN) * ceil:
+            self._below[k] = x
+        predicted = T
+        if v > 0:
+            predicted = T + self._stiff[k] * (v * v / (2 * self._amax_axis[i]) + v * self._lag)
+        if not self._over[k] and (predicted >= (1 - CEILING_MARGIN) * ceil or T > ceil):
+            self._over[k] = True
+            what = (f"tension {T:.2f} N above the ceiling" if T > ceil else
+                    f"tension {T:.2f} N would reach {predicted:.2f} N at rest, the ceiling")
+            self._event(t, FaultCode.TENSION_LIMIT, Severity.FAULT,
+                        f"{name}: {what} {ceil:.2f} N; holding", name, T, ceil)
+        elif self._over[k] and T < 0.95 * ceil:
+            self._over[k] = False
+        if T > ceil and t - self._release_t[k] > 0.1:
+            # back off: to where it was last under the ceiling, at least by the excess
+            back = (T - (1 - 2 * CEILING_MARGIN) * ceil) / max(self._stiff[k], ceil / 2e-3)
+            target = x - min(max(back, 20e-6), 0.5e-3)
+            if self._below[k] is not None and self._below[k] < x:
+                target = min(target, max(self._below[k], x - 0.5e-3))
+            self._release_t[k] = t
+            self._set_target(i, max(target, self._lo[i]))
+            self._event(t, FaultCode.TENSION_LIMIT, Severity.WARNING,
+                        f"{name}: backing the tendon off to {target * 1e3:.3f} mm (tension "
+                        f"{T:.2f} N > {ceil:.2f} N)", name, T, ceil)
+
+    def _check_soft_limits(self, frame: RigFrame) -> None:
+        """Velocity axes: stop at the soft limit (position setpoint there) with an event."""
+        for i, ax in enumerate(self.cfg.axes):
+            if self.modes[i] != AxisMode.VELOCITY or self._limit_stopped[i]:
+                continue
+            v = self.targets[i]
+            if v == 0 or not math.isfinite(v):
+                continue
+            x = float(frame.positions[i])
+            reach = x + v * abs(v) / (2 * self._amax_axis[i]) + v * self._lag
+            lim = self._hi[i] if v > 0 else self._lo[i]
+            if (v > 0 and reach >= lim) or (v < 0 and reach <= lim):
+                self._limit_stopped[i] = True
+                self._set_target(i, lim)
+                self._event(frame.t, FaultCode.TRAVEL_LIMIT, Severity.WARNING,
+                            f"{ax.name}: velocity command stopped at its soft limit "
+                            f"{lim * 1e3:.3f} mm", ax.name, x, lim)
+
     def _check_stall(self, frame: RigFrame, sf) -> None:
+        """Per axis, in encoder counts: demanded to move (error above ``stall_error_counts``
+        or a velocity), but moved less than ``stall_distance_counts`` in ``stall_time``."""
         t = frame.t
         for i, ax in enumerate(self.cfg.axes):
             x = frame.positions[i]
+            cpu = self._cpu[i]
             mode, target = self.modes[i], self.targets[i]
             if mode == AxisMode.POSITION:
                 err = target - x
-                demand = math.isfinite(target) and abs(err) > sf.stall_error
+                demand = math.isfinite(target) and abs(err) * cpu > sf.stall_error_counts
                 direction = math.copysign(1.0, err)
             else:
                 demand = abs(target) > 0.05 * self._vmax_axis[i]
@@ -229,15 +403,14 @@ class SafetySupervisor:
                 self._stall_ref[i] = None
                 continue
             ref = self._stall_ref[i]
-            if ref is None or abs(x - ref[1]) > sf.stall_distance:
+            if ref is None or abs(x - ref[1]) * cpu > sf.stall_distance_counts:
                 self._stall_ref[i] = (t, x)
             elif t - ref[0] > sf.stall_time:
                 self._stall_ref[i] = (t, x)
                 self._event(t, FaultCode.STALL, Severity.FAULT,
-                            f"{ax.name}: motor stalled (moved {abs(x - ref[1]) * 1e6:.1f} um in "
-                            f"{t - ref[0]:.2f} s while commanded to move); holding",
+                            f"{ax.name}: motor stalled (moved {abs(x - ref[1]) * cpu:.0f} "
+                            f"counts in {t - ref[0]:.2f} s while commanded to move); holding",
                             ax.name, x, sf.stall_time)
-
     def _check_slack(self, k: int, name: str, t: float, x: float, T: float, sf) -> None:
         # (a) pulling without the tension rising
         ref = self._slack_ref[k]

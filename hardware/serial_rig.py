@@ -6,11 +6,18 @@
         rig.command(positions={"outer": 1e-3})
         frame = rig.read()
 
-A reader thread decodes the FRAME stream (every frame is safety-checked and logged); a
-heartbeat thread sends HEARTBEAT every 50 ms. If no FRAME arrives for ``frame_timeout``
-(200 ms) the host sends STOP, queues a DEVICE_WATCHDOG fault event, and ``read()`` /
-``command()`` raise :class:`~hardware.errors.DeviceTimeout` until the stream resumes and
-``clear_faults()`` is called.
+A reader thread decodes the FRAME stream (every frame is validated against the session's
+VERSION axis and sensor counts, safety-checked and logged); a heartbeat thread sends HEARTBEAT
+every 50 ms. If no FRAME arrives for ``frame_timeout`` (200 ms) the host sends STOP, queues a
+DEVICE_WATCHDOG fault event, and ``read()`` / ``command()`` raise
+:class:`~hardware.errors.DeviceTimeout` until the stream resumes and ``clear_faults()`` is
+called.
+
+Fail safe: any exception in either thread (a malformed FRAME, a dead port, a bug) stops the
+heartbeats, sends STOP to the device at once (the device's own watchdog holds it anyway when
+the STOP is lost), latches a typed fault (:class:`~hardware.errors.LinkFault`, code PROTOCOL)
+and makes every later ``read()`` / ``command()`` raise it. Only a new ``connect()`` after
+``close()`` revives the rig.
 """
 
 from __future__ import annotations
@@ -24,11 +31,23 @@ import numpy as np
 
 from hardware import protocol
 from hardware.conversions import fault_event_from_wire, rig_frame_from_wire
-from hardware.errors import DeviceTimeout, ProtocolError, RigFault, SerialPortError
+from hardware.errors import (
+    DeviceTimeout,
+    LinkFault,
+    ProtocolError,
+    RigConfigError,
+    RigFault,
+    SerialPortError,
+)
 from hardware.frames import FaultEvent
 from hardware.interfaces import Rig
 from hardware.protocol import AckStatus, AxisMode, FaultCode, MsgType, Severity, StreamDecoder
-from hardware.rig_config import RigConfig, rig_config
+from hardware.rig_config import RigConfig, frame_wire_bytes, rig_config
+from hardware.safety import validate_frame_shape
+
+
+def cfg_source(robot) -> str:
+    return getattr(robot, "source", "<rig>") if robot is not None else "<rig>"
 
 
 def open_serial(port: str, baudrate: int, timeout: float):
@@ -79,6 +98,11 @@ class SerialRig(Rig):
                 raise ValueError("SerialRig needs a robot or a RigConfig")
             cfg = rig_config(robot)
         super().__init__(cfg, log=log, policy=policy)
+        need = cfg.frame_rate * frame_wire_bytes(len(cfg.axes), len(cfg.tension_sensor.sensors))
+        if baudrate and need * 10 > 0.8 * baudrate:
+            raise RigConfigError("frame_rate_hz", f"{cfg.frame_rate:g} Hz of FRAMEs needs "
+                                 f"{need * 10 / 0.8:.0f} baud, the port runs {baudrate}",
+                                 cfg_source(robot))
         self.port = port
         self.baudrate = baudrate
         self.heartbeat_period = heartbeat_period
@@ -101,9 +125,13 @@ class SerialRig(Rig):
         self.frame_times: collections.deque = collections.deque(maxlen=20000)
         self.frames_received = 0
         self.reader_error: BaseException | None = None
+        self._failed = threading.Event()     # a thread failed: heartbeats stop for good
+        self.fail_time: float | None = None  # time.monotonic() of the failure
 
     # -- link -------------------------------------------------------------------------------
     def _write(self, msg) -> int:
+        if self._failed.is_set() and not isinstance(msg, protocol.Stop | protocol.Estop):
+            raise self._dead or LinkFault(f"{self.port}: the link failed")
         with self._wlock:
             seq = self._seq
             self._seq = (self._seq + 1) & 0xFFFF
@@ -117,11 +145,19 @@ class SerialRig(Rig):
             self._ser.write(b"\x00")
             self._hello()
         except BaseException:
+            try:
+                self._ser.write(protocol.encode(protocol.Stop(), self._seq))
+            except Exception:   # noqa: BLE001 - closing anyway
+                pass
             self._ser.close()
             raise
         self._stop.clear()
+        self._failed.clear()
+        self._dead = None
+        self.reader_error = None
         for target, name in ((self._reader, "rig-reader"), (self._heartbeat, "rig-heartbeat")):
-            th = threading.Thread(target=target, name=name, daemon=True)
+            th = threading.Thread(target=self._guarded, args=(target, name), name=name,
+                                  daemon=True)
             th.start()
             self._threads.append(th)
         deadline = time.monotonic() + self.hello_timeout
@@ -136,13 +172,14 @@ class SerialRig(Rig):
         self._write(protocol.Hello(heartbeat_timeout_ms=hb,
                                    frame_rate_hz=int(round(self.cfg.frame_rate))))
         deadline = time.monotonic() + self.hello_timeout
+        self.version = None
         while time.monotonic() < deadline:
             data = self._ser.read(max(1, self._ser.in_waiting))
             for _, msg in self.decoder.feed(data):
                 if isinstance(msg, protocol.Version):
                     self.version = msg
                 elif isinstance(msg, protocol.Frame):
-                    self._take_frame(msg)
+                    self._take_frame(msg)       # validated: a wrong shape is ProtocolError
             if self.version is not None:
                 break
         v = self.version
@@ -158,6 +195,10 @@ class SerialRig(Rig):
             raise ProtocolError(f"{self.port}: device has {v.n_axes} axes and {v.n_sensors} "
                                 f"sensors, the robot file {len(self.cfg.axes)} and "
                                 f"{len(self.cfg.tension_sensor.sensors)}")
+        if v.heartbeat_timeout_ms != hb:
+            raise ProtocolError(f"{self.port}: device arms a {v.heartbeat_timeout_ms} ms host "
+                                f"watchdog, the rig file asks for {hb} ms (outside the "
+                                "device's range?)")
 
     def _close(self) -> None:
         try:
@@ -172,32 +213,73 @@ class SerialRig(Rig):
         if self._ser is not None:
             self._ser.close()
 
+    def _guarded(self, target, name: str) -> None:
+        """Run a thread's loop; any exception ends in :meth:`_fail` (STOP, latched fault)."""
+        try:
+            target()
+        except BaseException as exc:   # noqa: BLE001 - every failure must stop the device
+            self._fail(exc, name)
+
+    def _fail(self, exc: BaseException, where: str) -> None:
+        """Fail safe: heartbeats off, STOP on the wire now, a latched PROTOCOL fault, and
+        every later read()/command() raises it."""
+        if self._failed.is_set():
+            return
+        self._failed.set()                  # the heartbeat loop sends nothing from now on
+        self.fail_time = time.monotonic()
+        self.reader_error = exc
+        try:
+            with self._wlock:
+                seq = self._seq
+                self._seq = (self._seq + 1) & 0xFFFF
+                self._ser.write(protocol.encode(protocol.Stop(), seq))
+                self._ser.flush()
+            sent = "host sent STOP"
+        except Exception:   # noqa: BLE001 - port gone: the device's watchdog holds it
+            sent = "STOP could not be sent; the device's watchdog holds it"
+        msg = f"{self.port}: {where} thread failed ({type(exc).__name__}: {exc}); {sent}"
+        ev = FaultEvent(t=self.now(), code=FaultCode.PROTOCOL, severity=Severity.FAULT,
+                        message=msg, source="host")
+        fault = LinkFault(msg, ev)
+        with self._ev_lock:
+            self._events.append(ev)
+            if self.recorder is not None:
+                try:
+                    self.recorder.event(ev)
+                except Exception:   # noqa: BLE001 - the log must not stop the fail-safe
+                    pass
+            self._latched = ev
+            self._dead = fault
+        self._stop.set()
+        with self._ack_cv:
+            self._ack_cv.notify_all()
+
     def _heartbeat(self) -> None:
         next_t = time.monotonic()
-        while not self._stop.is_set():
+        while not self._stop.is_set() and not self._failed.is_set():
             if self.heartbeat_enabled:
-                try:
-                    self._write(protocol.Heartbeat(int(time.monotonic() * 1e3) & 0xFFFFFFFF))
-                except Exception as exc:   # noqa: BLE001 - port gone: the reader reports it
-                    self.reader_error = exc
-                    return
+                self._write(self._heartbeat_message())
             next_t += self.heartbeat_period
             self._stop.wait(max(0.0, next_t - time.monotonic()))
 
+    def _heartbeat_message(self) -> protocol.Heartbeat:
+        return protocol.Heartbeat(int(time.monotonic() * 1e3) & 0xFFFFFFFF)
+
     def _reader(self) -> None:
         ser = self._ser
-        try:
-            while not self._stop.is_set():
-                data = ser.read(max(1, ser.in_waiting))
-                if data:
-                    for seq, msg in self.decoder.feed(data):
-                        self._dispatch(seq, msg)
-                self._check_silence()
-        except Exception as exc:   # noqa: BLE001 - surfaced by read()
-            self.reader_error = exc
+        while not self._stop.is_set():
+            data = ser.read(max(1, ser.in_waiting))
+            if data:
+                for seq, msg in self.decoder.feed(data):
+                    self._dispatch(seq, msg)
+            self._check_silence()
 
-    def _take_frame(self, msg) -> None:
+    def _take_frame(self, msg):
         now = time.monotonic()
+        v = self.version
+        n_axes = v.n_axes if v is not None else len(self.cfg.axes)
+        n_sens = v.n_sensors if v is not None else len(self.cfg.tension_sensor.sensors)
+        validate_frame_shape(msg, n_axes, n_sens, self.port)
         frame = rig_frame_from_wire(msg, self.cfg, host_time=now)
         self._frame = frame
         self._frame_wall = now
@@ -211,7 +293,7 @@ class SerialRig(Rig):
             frame = self._take_frame(msg)
             if self._timed_out:
                 self._timed_out = False
-            self._on_frame(frame)
+            self._on_frame(frame, msg.state)
         elif t == MsgType.FAULT:
             self._take_events([fault_event_from_wire(msg, self.cfg, "device")])
         elif t == MsgType.ACK:
@@ -249,6 +331,8 @@ class SerialRig(Rig):
         deadline = time.monotonic() + self.ack_timeout
         with self._ack_cv:
             while seq not in self._acks:
+                if self._dead is not None:
+                    raise self._dead
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise DeviceTimeout(f"{self.port}: no ACK within {self.ack_timeout:.1f} s")
@@ -257,20 +341,25 @@ class SerialRig(Rig):
 
     # -- Rig hooks --------------------------------------------------------------------------
     def _latest(self):
-        if self.reader_error is not None:
-            raise SerialPortError(f"{self.port}: link failed: {self.reader_error}")
+        if self._dead is not None:
+            raise self._dead
         if self._timed_out:
             raise DeviceTimeout(f"{self.port}: no frame from the device for more than "
                                 f"{self.frame_timeout * 1e3:.0f} ms; the host stopped the rig",
                                 self._latched)
         return self._frame
 
-    def _send_setpoint(self, command_id, modes, values) -> None:
+    def _send_setpoint(self, command_id, modes, values, wait: bool = True) -> None:
         cpu = self.cfg.axis_counts_per_unit
         vals = tuple(0 if m == AxisMode.KEEP else int(round(float(v) * c))
                      for m, v, c in zip(modes, values, cpu, strict=True))
         seq = self._write(protocol.Setpoint(command_id, tuple(int(m) for m in modes), vals))
+        if not wait:
+            return
         ack = self._wait_ack(seq)
+        if ack.status == AckStatus.STALE_SEQ:
+            raise ProtocolError(f"{self.port}: device refused the setpoint as replayed or out "
+                                "of order (seq); is another host on the link?")
         if ack.status == AckStatus.REJECTED_STATE:
             raise RigFault(f"{self.port}: device refused the setpoint in state "
                            f"{self._frame.state.name}; call clear_faults()")

@@ -27,15 +27,38 @@ import numpy as np
 from hardware import protocol
 from hardware.protocol import AckStatus, AxisMode, DeviceState, FaultCode, Severity
 from hardware.rig_config import (
+    ADC_RAIL_V,
     AXIS_BASE_INSERTION,
     AXIS_BASE_ROLL,
     AXIS_TENDON,
     AXIS_TRANSLATION,
+    MAX_DEVICE_FRAME_RATE_HZ,
+    MIN_FRAME_RATE_HZ,
+    STALL_DEAD_BAND_COUNTS,
+    WATCHDOG_RANGE_MS,
     RigConfig,
 )
+from hardware.safety import StuckDetector
 
-ADC_RAIL_V = 3.3
 FW_VERSION = (0, 1, 0)
+DEFAULT_HEARTBEAT_MS = 200
+DEFAULT_FRAME_RATE_HZ = 1000
+SENSOR_FAULTS = ("sensor_nan", "sensor_dead", "sensor_stuck")
+
+
+def clamp_watchdog_ms(requested: int) -> int:
+    """HELLO's heartbeat_timeout_ms -> the watchdog the device uses (PROTOCOL.md: 0 is the
+    default 200 ms, others are clamped into [50, 1000] ms)."""
+    if requested == 0:
+        return DEFAULT_HEARTBEAT_MS
+    return int(min(max(requested, WATCHDOG_RANGE_MS[0]), WATCHDOG_RANGE_MS[1]))
+
+
+def clamp_frame_rate(requested: int) -> int:
+    """HELLO's frame_rate_hz -> the rate the device streams (0: 1000 Hz; else [50, 1000])."""
+    if requested == 0:
+        return DEFAULT_FRAME_RATE_HZ
+    return int(min(max(requested, MIN_FRAME_RATE_HZ), MAX_DEVICE_FRAME_RATE_HZ))
 
 
 @dataclass(frozen=True)
@@ -131,6 +154,13 @@ class SimDevice:
         self.alpha = 1.0 - math.exp(-2 * math.pi * ts.lowpass_hz * self.dt)
         self.signals = self.true_offset.copy()
         self.sensor_range = ts.range
+        self._cal_offset = cal_off
+        self.sensor_fault = [None] * ns                 # injected: None or a SENSOR_FAULTS
+        self._stuck_value = np.zeros(ns)
+        self._stuck = [StuckDetector() for _ in range(ns)]
+        self._sensor_bad = np.zeros(ns, bool)
+        self._vel_limit_reported = np.zeros(n, bool)
+        self.frame_rate = int(round(cfg.frame_rate))
         self._update_plant()
 
     # -- helpers ----------------------------------------------------------------------------
@@ -163,16 +193,26 @@ class SimDevice:
         """A valid host packet arrived: re-arm the host watchdog."""
         self._last_host = self.t
 
-    def hello(self) -> protocol.Version:
-        """HELLO: IDLE/HOLD/FAULT -> HOLD (not from ESTOP, not while ACTIVE)."""
-        self.host_seen()
-        if self.state in (DeviceState.IDLE, DeviceState.HOLD):
-            self._hold_here()
-            self.state = DeviceState.HOLD
+    def hello(self, proto_major: int = protocol.PROTOCOL_MAJOR,
+              heartbeat_timeout_ms: int | None = None,
+              frame_rate_hz: int | None = None) -> protocol.Version:
+        """HELLO (PROTOCOL.md): a wrong ``proto_major`` changes nothing (IDLE stays IDLE);
+        otherwise IDLE/HOLD/FAULT -> HOLD (not from ESTOP; ACTIVE stays ACTIVE), the host
+        watchdog is (re)armed with the clamped request and the frame rate set. ``None``
+        requests (in-process rigs) keep the present watchdog and rate."""
+        if proto_major == protocol.PROTOCOL_MAJOR:
+            self.host_seen()
+            if heartbeat_timeout_ms is not None:
+                self.heartbeat_timeout = clamp_watchdog_ms(heartbeat_timeout_ms) * 1e-3
+            if frame_rate_hz is not None:
+                self.frame_rate = clamp_frame_rate(frame_rate_hz)
+            if self.state in (DeviceState.IDLE, DeviceState.HOLD, DeviceState.FAULT):
+                self._hold_here()
+                self.state = DeviceState.HOLD
         hb = 0 if self.heartbeat_timeout is None else int(round(self.heartbeat_timeout * 1e3))
         return protocol.Version(protocol.PROTOCOL_MAJOR, protocol.PROTOCOL_MINOR, *FW_VERSION,
-                                self.n_axes, len(self.sensor_axes),
-                                int(round(self.cfg.frame_rate)), hb, "tacter-sim")
+                                self.n_axes, len(self.sensor_axes), self.frame_rate, hb,
+                                "tacter-sim")
 
     def setpoint(self, command_id: int, modes, values) -> AckStatus:
         """SETPOINT: modes (n_axes,) AxisMode ints, values (n_axes,) counts or counts/s."""
@@ -201,6 +241,7 @@ class SimDevice:
                 status = AckStatus.REJECTED_LIMIT
             self.modes[i] = m
             self.targets[i] = v
+            self._vel_limit_reported[i] = False
         self.command_id = command_id
         self.state = DeviceState.ACTIVE
         return status
@@ -227,8 +268,17 @@ class SimDevice:
     # -- fault injection (simulation only) --------------------------------------------------
     def inject(self, kind: str, axis: str) -> None:
         """``"jam"``: the axis' mechanics seize (motor stall); ``"snap"``: its tendon breaks
-        (tension at the robot 0 from now on); ``"repair"``: undo both for the axis."""
+        (tension at the robot 0 from now on); ``"sensor_nan"`` / ``"sensor_dead"`` (signal at
+        0 V, an open wire) / ``"sensor_stuck"`` (signal frozen): the axis' tension sensor
+        fails; ``"repair"``: undo all of them for the axis."""
         i = self.cfg.axis_index(axis)
+        if kind in SENSOR_FAULTS:
+            if i not in self.sensor_axes:
+                raise ValueError(f"axis {axis!r} has no tension sensor")
+            k = self.sensor_axes.index(i)
+            self.sensor_fault[k] = kind
+            self._stuck_value[k] = self.signals[k]
+            return
         if kind == "jam":
             self.jammed[i] = True
         elif kind == "snap":
@@ -237,6 +287,8 @@ class SimDevice:
             self.snapped[self._plant_index[self.tendon_axes.index(i)]] = True
         elif kind == "repair":
             self.jammed[i] = False
+            if i in self.sensor_axes:
+                self.sensor_fault[self.sensor_axes.index(i)] = None
             if i in self.tendon_axes:
                 self.snapped[self._plant_index[self.tendon_axes.index(i)]] = False
         else:
@@ -257,6 +309,43 @@ class SimDevice:
                         text="no host heartbeat: holding")
         self._motors(dt)
         self._drive_and_sensors(dt)
+        self._check_sensors()
+        self._report_velocity_limits()
+
+    def _check_sensors(self) -> None:
+        """Device-side plausibility: a non-finite signal, one at the 0 V rail (open wire or
+        dead sensor; the amplifier's offset keeps a live one above it) or one frozen while its
+        tendon moves under load holds the rig (FAULT, code SENSOR) while it lasts."""
+        for k, i in enumerate(self.sensor_axes):
+            sig = float(self.signals[k])
+            T = self.T_robot[self._plant_index[self.tendon_axes.index(i)]]
+            bad = (not math.isfinite(sig) or (sig <= 0.0 and self._cal_offset[k] > 0.02)
+                   or self._stuck[k].update(self.t, sig, float(self.x[i]),
+                                            loaded=T > self.cfg.safety.slack_tension))
+            if bad and not self._sensor_bad[k]:
+                if self.state in (DeviceState.ACTIVE, DeviceState.HOLD):
+                    self._hold_here()
+                    self.state = DeviceState.FAULT
+                self._fault(FaultCode.SENSOR, Severity.FAULT, i, sig if math.isfinite(sig)
+                            else 0.0, f"axis {i} tension signal implausible: holding")
+            elif bad and self.state in (DeviceState.ACTIVE, DeviceState.HOLD):
+                self._hold_here()                       # CLEARed, still bad: hold again
+                self.state = DeviceState.FAULT
+                self.fault_flags |= 1 << (int(FaultCode.SENSOR) - 1)
+            self._sensor_bad[k] = bad
+
+    def _report_velocity_limits(self) -> None:
+        """A velocity axis that reached its travel limit: one TRAVEL_LIMIT WARNING."""
+        flags = self.limit_flags()
+        for i in range(self.n_axes):
+            if self.modes[i] != AxisMode.VELOCITY or self._vel_limit_reported[i]:
+                continue
+            up = self.targets[i] > 0
+            if (up and flags >> (2 * i + 1) & 1) or (not up and self.targets[i] < 0
+                                                     and flags >> (2 * i) & 1):
+                self._vel_limit_reported[i] = True
+                self._fault(FaultCode.TRAVEL_LIMIT, Severity.WARNING, i, float(self.counts[i]),
+                            f"axis {i} velocity stopped at its travel limit")
 
     def _motors(self, dt: float) -> None:
         enc = self.counts.astype(float)
@@ -265,12 +354,23 @@ class SimDevice:
         err = (self.targets - enc) / self.cpm                     # m
         err = np.where(np.abs(err) <= 1.0 / self.cpm, 0.0, err)   # one-count dead band
         # proportional loop, capped so that the axis can stop within its acceleration limit
-        v_stop = np.sqrt(2 * self.amax * np.abs(err))
+        # (from where the lagging motor will be: no overshoot of the target)
+        v_stop = np.sqrt(2 * self.amax * np.maximum(np.abs(err) - np.abs(self.v) * self.tau,
+                                                    0.0))
         v_pos = np.sign(err) * np.minimum(np.minimum(np.abs(err) * self.kp, v_stop), self.vmax)
         v_des = np.where(pos, v_pos, self.targets / self.cpm)
         if self.state == DeviceState.ESTOP:
             v_des[:] = 0.0
-        # velocity mode stops at the travel limits
+        # velocity mode decelerates to stop at the travel limits (no overshoot): the speed
+        # toward a limit is capped by what the acceleration limit can still stop, less the
+        # motor's lag
+        room_hi = np.maximum(self._hi - self.x - self.v * self.tau, 0.0)
+        room_lo = np.maximum(self.x - self._lo - np.abs(self.v) * self.tau, 0.0)
+        vel = ~pos
+        v_des = np.where(vel & (v_des > 0), np.minimum(v_des, np.sqrt(2 * self.amax * room_hi)),
+                         v_des)
+        v_des = np.where(vel & (v_des < 0), np.maximum(v_des, -np.sqrt(2 * self.amax * room_lo)),
+                         v_des)
         v_des = np.where((self.x >= self._hi) & (v_des > 0), 0.0, v_des)
         v_des = np.where((self.x <= self._lo) & (v_des < 0), 0.0, v_des)
         dv = np.clip(v_des - self.v_ref, -self.amax * dt, self.amax * dt)
@@ -300,6 +400,13 @@ class SimDevice:
         raw = raw + self.noise * self.rng.standard_normal(raw.shape)
         self.signals = self.signals + self.alpha * (raw - self.signals)
         self.signals = np.clip(self.signals, 0.0, ADC_RAIL_V)
+        for k, f in enumerate(self.sensor_fault):
+            if f == "sensor_nan":
+                self.signals[k] = math.nan
+            elif f == "sensor_dead":
+                self.signals[k] = 0.0
+            elif f == "sensor_stuck":
+                self.signals[k] = self._stuck_value[k]
 
     def _update_plant(self) -> None:
         names = self.plant.tendon_names
@@ -324,8 +431,9 @@ class SimDevice:
     def limit_flags(self) -> int:
         c = self.counts
         flags = 0
-        lo = np.ceil(self._lo * self.cpm)
-        hi = np.floor(self._hi * self.cpm)
+        # within the position loop's dead band of a limit counts as at it
+        lo = np.ceil(self._lo * self.cpm) + STALL_DEAD_BAND_COUNTS
+        hi = np.floor(self._hi * self.cpm) - STALL_DEAD_BAND_COUNTS
         for i in range(self.n_axes):
             if c[i] <= lo[i]:
                 flags |= 1 << (2 * i)

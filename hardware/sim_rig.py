@@ -116,7 +116,7 @@ class SimulatedRig(Rig):
     def _latest(self):
         return self._frame
 
-    def _send_setpoint(self, command_id, modes, values) -> None:
+    def _send_setpoint(self, command_id, modes, values, wait: bool = True) -> None:
         cpu = self.cfg.axis_counts_per_unit
         dev_vals = [0 if m == AxisMode.KEEP else int(round(v * c))
                     for m, v, c in zip(modes, values, cpu, strict=True)]
@@ -165,7 +165,8 @@ class SimulatedRig(Rig):
 
     def _publish(self) -> None:
         d = self.device
-        self._frame = rig_frame_from_wire(d.frame(), self.cfg)
+        msg = d.frame()
+        self._frame = rig_frame_from_wire(msg, self.cfg)
         trans = {self.cfg.axes[i].target: float(d.x[i]) for i in d.translation_axes}
         self._hist_t.append(d.t)
         self._hist.append((d.T_robot.copy(), trans, d.base_pose()))
@@ -174,7 +175,7 @@ class SimulatedRig(Rig):
             self._hist.popleft()
             self._pose_cache.clear() if len(self._pose_cache) > 4 * self._hist_len else None
         self._take_device_faults()
-        self._on_frame(self._frame)
+        self._on_frame(self._frame, msg.state)
 
     def _take_device_faults(self) -> None:
         faults = self.device.pop_faults()
