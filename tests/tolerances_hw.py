@@ -29,3 +29,19 @@ POSITION_SETTLE_M = 1.0e-6
 
 # Simulated tracker: sample RMS over 2000 samples of a 0.5 mm RMS noise is within ~3 %.
 TRACKER_RMS_REL = 0.1
+
+# Conformance suite: the emulator answers within one 1 ms loop on an idle machine; 1 s covers a
+# loaded 2-core machine (a wait ends as soon as the answer is there).
+CONFORMANCE_ANSWER_S = 1.0
+
+# Fail-safe acceptance (issue 19): after a thread of the serial rig fails, the device sees STOP
+# within 50 ms (bytes on the wire, measured at the emulator).
+FAILSAFE_STOP_S = 0.05
+
+# Tension ceiling on the model plant: the true tension never exceeds the ceiling by more than
+# 2 % (acceptance), and after a back-off it is below the ceiling.
+CEILING_OVERSHOOT_REL = 0.02
+
+# Velocity commands stop at the soft limit: the true carriage may pass it by at most one count
+# (encoder quantisation of the position the device holds).
+SOFT_LIMIT_COUNTS = 1
