@@ -180,7 +180,7 @@ class SimDevice:
     def _hold_here(self) -> None:
         """Hold where each axis comes to rest decelerating at the acceleration limit."""
         self.modes[:] = AxisMode.POSITION
-        rest = self.x + self.v_ref * np.abs(self.v_ref) / (2 * self.amax)
+        rest = self.x + self.v_ref * np.abs(self.v_ref) / (2 * self.amax) + self.v * self.tau
         rest = np.clip(rest, self._lo, self._hi)
         self.targets = np.rint(rest * self.cpm)
 
