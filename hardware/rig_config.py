@@ -401,6 +401,9 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
             axes.append(base[name])
         else:
             axes.append(_axis(name, robot, travel, min_stroke, source))
+    if travel * cpr * gear / lead > I32_MAX:
+        raise RigConfigError("translation_travel_mm", f"{travel * 1e3:g} mm does not fit the "
+                             "wire's i32 positions", source)
     tendon_strokes = [a.max for a in axes if a.kind == AXIS_TENDON]
     if tendon_strokes:
         _within("tendon_min_stroke_mm", min_stroke * 1e3, -min(tendon_strokes) * 1e3, 0.0,
