@@ -237,7 +237,7 @@ def test_no_false_stalls_on_base_roll(robot):
 
 @pytest.mark.slow
 def test_no_false_stalls_in_100_roll_moves(robot):
-    """Acceptance of issue 19 (0 false stalls in 100 roll moves); about 2 min."""
+    """Acceptance of issue 19 (0 false stalls in 100 roll moves); 2-5 min."""
     assert _roll_moves(robot, 100, seed=1) == 0
 
 

@@ -3,7 +3,23 @@
 The emulator (:class:`hardware.emulator.DeviceEmulator` over a real pseudo-terminal, serving in
 real time) is driven with raw bytes; every packet it sends is checked to be the canonical
 encoding of what it decodes to (COBS, CRC, layout: byte for byte), and each rule of the spec is
-one test below (the section it comes from in its name)."""
+one test below. Rules -> tests:
+
+* 1 framing: bad CRC / COBS / version / type / length dropped and counted
+  (``test_s1_bad_packets...``), empty packets and resync 0x00, oversize runs; CRC check value,
+  COBS vectors and the worked example are in ``test_hw_protocol.py``.
+* 2 seq: stale SETPOINT/CLEAR refused with STALE_SEQ and counted, wrap-around, stale
+  HEARTBEAT does not re-arm, STOP never refused.
+* HELLO: VERSION field by field, wrong major stays IDLE, IDLE/HOLD/FAULT -> HOLD, ESTOP stays,
+  ACTIVE stays, watchdog and rate ranges (0 = default), streaming at the reported rate.
+* SETPOINT: refused in IDLE / ESTOP (ACK 1), HOLD -> ACTIVE with the id echoed in FRAMEs,
+  clamped with ACK 2 and a WARNING report, wrong axis count / mode ACK 3, velocity stops at the
+  travel limit with its flag and one report.
+* HEARTBEAT: no answer, keeps the watchdog; host watchdog -> FAULT, flag, report, streaming.
+* STOP (always ACK 0), ESTOP (latched, report, coasting), CLEAR (mask, -> HOLD).
+* FRAME: layout, frame_seq +1, dropped frames still counted; SENSOR (code 13) holds.
+* Host-side rules (device watchdog, fail safe, frame shape) are in ``test_hw_serial.py`` and
+  ``test_fault_hw_serial.py``."""
 
 from __future__ import annotations
 
@@ -13,6 +29,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 from tolerances_hw import CONFORMANCE_ANSWER_S
 
@@ -232,12 +249,14 @@ def test_hello_frame_rate_is_clamped_and_reported(link, asked, used):
 
 
 def test_frames_stream_at_the_reported_rate(link):
-    link.hello(frame_rate_hz=200)
-    f0 = link.frame()
-    time.sleep(0.5)
-    f1 = link.frame()
-    rate = (f1.frame_seq - f0.frame_seq) / ((f1.device_time_us - f0.device_time_us) * 1e-6)
-    assert rate == pytest.approx(200, rel=0.05)
+    link.hello(frame_rate_hz=200, heartbeat_timeout_ms=1000)
+    n = len(link.rx)
+    frames = link.wait(lambda: (fs := link.messages(protocol.Frame, n)) and len(fs) > 40 and fs,
+                       5.0)
+    # device time between frames (a loaded host may make the emulator skip time ahead, so
+    # the median spacing is the rate it streams at)
+    dts = np.diff([f.device_time_us for f in frames])
+    assert np.median(dts) == pytest.approx(1e6 / 200, rel=0.05)
 
 
 # -- SETPOINT --------------------------------------------------------------------------------
@@ -461,3 +480,36 @@ def test_device_holds_on_an_implausible_sensor(cfg, robot, kind):
             AckStatus.REJECTED_STATE
     finally:
         lk.close()
+
+
+def test_device_to_host_types_sent_to_the_device_are_bad_requests(link):
+    n = len(link.rx)
+    seq = link.send(protocol.Ack(0x10, 0, 0, 0))
+    assert link.ack(seq, n) == protocol.Ack(0x22, seq, AckStatus.BAD_REQUEST, 0)
+
+
+def test_estop_disables_the_drivers_at_once(link):
+    link.hello(heartbeat_timeout_ms=1000)
+    n = len(link.rx)
+    link.ack(link.send(setpoint(1, 6, a3=(AxisMode.VELOCITY, 5958))), n)
+    link.wait(lambda: link.dev.v[3] > 0.5e-3, 2.0)
+    link.ack(link.send(protocol.Estop(0)), n)
+    assert link.dev.v_ref[3] == 0.0                     # no controlled deceleration: coasting
+    time.sleep(0.15)                                    # the motor spins down (time constant)
+    x = link.dev.x[3]
+    time.sleep(0.1)
+    assert abs(link.dev.x[3] - x) < 1e-6
+
+
+def test_frames_the_link_cannot_take_are_dropped_and_counted_in_frame_seq(link):
+    link.hello(heartbeat_timeout_ms=1000)
+    link.frame()
+    for _ in range(20):                                 # the host stops reading
+        link.send(protocol.Heartbeat(0))
+        time.sleep(0.1)
+    assert link.emu.frames_dropped > 0
+
+    def gaps():
+        seqs = [m.frame_seq for m in link.messages(protocol.Frame)]
+        return [b - a for a, b in zip(seqs, seqs[1:], strict=False) if b - a != 1]
+    assert min(link.wait(gaps, 5.0)) > 1                # lost frames show as seq gaps
