@@ -127,6 +127,7 @@ class Rig(abc.ABC):
                                     "sensor_axes": ",".join(self.axes[i]
                                                             for i in self.cfg.sensor_axes),
                                     "rig": type(self).__name__})
+        self.safety.new_session()
         try:
             self._open()
         except BaseException:

@@ -41,6 +41,7 @@ STUCK_STROKE = 0.1e-3
 RATE_WINDOW = 0.03
 #: Extra reaction time of the host -> device stop path (a link round trip), s.
 STOP_LATENCY = 0.004
+_STATES = frozenset(int(s) for s in DeviceState)
 
 
 def validate_frame_shape(msg, n_axes: int, n_sensors: int, where: str = "device") -> None:
@@ -124,11 +125,14 @@ class SafetySupervisor:
         self._slack_ref = [None] * ns
         self._slack_reported = np.zeros(ns, bool)
         self._history = [collections.deque() for _ in self._sensor_axes]
-        # sensor plausibility
-        self._stuck = [StuckDetector() for _ in range(ns)]
         self.sensor_bad: dict[str, str] = {}            # key -> message, while implausible
-        self._last_t: float | None = None
-        self._last_pos: np.ndarray | None = None
+        span = self._hi - self._lo
+        self._travel_lo = self._lo - TRAVEL_MARGIN_FRACTION * span
+        self._travel_hi = self._hi + TRAVEL_MARGIN_FRACTION * span
+        self._sig_names = [cfg.axes[i].name for i in self._sensor_axes]
+        self._sig_keys = [f"signal:{n}" for n in self._sig_names]
+        self._encoder_bad = False
+        self.new_session()
         self._pending: list[FaultEvent] = []
         self._requests: dict[int, float] = {}
 
@@ -143,6 +147,14 @@ class SafetySupervisor:
         """Events raised since the last call (in order)."""
         out, self._pending = self._pending, []
         return out
+
+    def new_session(self) -> None:
+        """Forget the stream history (a new connection: the device clock may restart)."""
+        self._last_t: float | None = None
+        self._last_pos: np.ndarray | None = None
+        self._stuck = [StuckDetector() for _ in self._sensor_axes]
+        self._rate_hist = [collections.deque() for _ in self._sensor_axes]
+        self._history = [collections.deque() for _ in self._sensor_axes]
 
     def take_requests(self) -> dict[int, float]:
         """Position setpoints (axis index -> m) the rig must send now (back-offs, limit stops)."""
@@ -277,51 +289,52 @@ class SafetySupervisor:
 
     def _check_plausible(self, frame: RigFrame, raw_state: int | None) -> None:
         t = frame.t
-        if raw_state is not None:
-            known = raw_state in {int(s) for s in DeviceState}
-            self._sensor(t, "state", not known, f"device reports unknown state {raw_state}",
-                         value=raw_state)
+        bad = self.sensor_bad
+        if raw_state is not None and (raw_state not in _STATES or "state" in bad):
+            self._sensor(t, "state", raw_state not in _STATES,
+                         f"device reports unknown state {raw_state}", value=raw_state)
         last = self._last_t
-        self._sensor(t, "time", last is not None and t < last,
-                     f"device time ran backwards ({last if last is not None else 0:.6f} s -> "
-                     f"{t:.6f} s)", value=t)
+        back = last is not None and t < last
+        if back or "time" in bad:
+            self._sensor(t, "time", back, f"device time ran backwards ({last or 0.0:.6f} s -> "
+                         f"{t:.6f} s)", value=t)
         pos = np.asarray(frame.positions, dtype=float)
-        span = self._hi - self._lo
-        lo = self._lo - TRAVEL_MARGIN_FRACTION * span
-        hi = self._hi + TRAVEL_MARGIN_FRACTION * span
+        wrong = (pos < self._travel_lo) | (pos > self._travel_hi)
+        out = wrong.copy()
         if self._last_pos is not None and last is not None:
             dt = max(t - last, 2.0 / self.cfg.frame_rate)
-            step = 2.0 * self._vmax_axis * dt + 4.0 / self._cpu
-            jump = np.abs(pos - self._last_pos) > step
-        else:
-            jump = np.zeros(len(pos), bool)
-        for i, ax in enumerate(self.cfg.axes):
-            out = not lo[i] <= pos[i] <= hi[i]
-            self._sensor(t, f"encoder:{ax.name}", bool(out or jump[i]),
-                         f"{ax.name}: encoder reads {int(frame.counts[i])} counts "
-                         + ("outside its travel" if out else "after an impossible jump"),
-                         ax.name, pos[i])
+            wrong |= np.abs(pos - self._last_pos) > 2.0 * self._vmax_axis * dt + 4.0 / self._cpu
+        if wrong.any() or self._encoder_bad:
+            for i, ax in enumerate(self.cfg.axes):
+                key = f"encoder:{ax.name}"
+                if wrong[i] or key in bad:
+                    self._sensor(t, key, bool(wrong[i]),
+                                 f"{ax.name}: encoder reads {int(frame.counts[i])} counts "
+                                 + ("outside its travel" if out[i] else
+                                    "after an impossible jump"), ax.name, pos[i])
+            self._encoder_bad = any(k.startswith("encoder:") for k in bad)
         self._last_pos = pos
-        if last is None or t >= last:
+        if not back:
             self._last_t = t
+        slack = self.cfg.safety.slack_tension
         for k, i in enumerate(self._sensor_axes):
-            name = self.cfg.axes[i].name
             sig = float(frame.signals[k])
             T = float(frame.tensions[k])
-            if not math.isfinite(sig):
-                self._sensor(t, f"signal:{name}", True,
-                             f"{name}: tension signal is {sig!r}", name, sig)
+            key = self._sig_keys[k]
+            if sig != sig or sig in (math.inf, -math.inf):
+                self._sensor(t, key, True, f"{self._sig_names[k]}: tension signal is {sig!r}",
+                             self._sig_names[k], sig)
                 continue
             if T < -self._neg:
-                self._sensor(t, f"signal:{name}", True,
-                             f"{name}: tension {T:.2f} N is negative beyond "
-                             f"-{self._neg:.2f} N (sensor, wire or offset broken)", name, T)
+                self._sensor(t, key, True,
+                             f"{self._sig_names[k]}: tension {T:.2f} N is negative beyond "
+                             f"-{self._neg:.2f} N (sensor, wire or offset broken)",
+                             self._sig_names[k], T)
                 continue
-            stuck = self._stuck[k].update(t, sig, float(pos[i]),
-                                          loaded=T > self.cfg.safety.slack_tension)
-            self._sensor(t, f"signal:{name}", stuck,
-                         f"{name}: tension signal stuck at {sig:.4f} V while the tendon "
-                         "moved", name, sig)
+            stuck = self._stuck[k].update(t, sig, float(pos[i]), loaded=T > slack)
+            if stuck or key in bad:
+                self._sensor(t, key, stuck, f"{self._sig_names[k]}: tension signal stuck at "
+                             f"{sig:.4f} V while the tendon moved", self._sig_names[k], sig)
 
     def _check_ceiling(self, k: int, i: int, name: str, t: float, x: float, T: float) -> None:
         """Predictive ceiling: stop where the tension at rest would reach the ceiling less
@@ -364,6 +377,8 @@ class SafetySupervisor:
 
     def _check_soft_limits(self, frame: RigFrame) -> None:
         """Velocity axes: stop at the soft limit (position setpoint there) with an event."""
+        if AxisMode.VELOCITY not in self.modes:
+            return
         for i, ax in enumerate(self.cfg.axes):
             if self.modes[i] != AxisMode.VELOCITY or self._limit_stopped[i]:
                 continue

@@ -336,10 +336,11 @@ class SimDevice:
 
     def _report_velocity_limits(self) -> None:
         """A velocity axis that reached its travel limit: one TRAVEL_LIMIT WARNING."""
+        todo = (self.modes == AxisMode.VELOCITY) & ~self._vel_limit_reported
+        if not todo.any():
+            return
         flags = self.limit_flags()
-        for i in range(self.n_axes):
-            if self.modes[i] != AxisMode.VELOCITY or self._vel_limit_reported[i]:
-                continue
+        for i in map(int, np.flatnonzero(todo)):
             up = self.targets[i] > 0
             if (up and flags >> (2 * i + 1) & 1) or (not up and self.targets[i] < 0
                                                      and flags >> (2 * i) & 1):
@@ -364,13 +365,14 @@ class SimDevice:
         # velocity mode decelerates to stop at the travel limits (no overshoot): the speed
         # toward a limit is capped by what the acceleration limit can still stop, less the
         # motor's lag
-        room_hi = np.maximum(self._hi - self.x - self.v * self.tau, 0.0)
-        room_lo = np.maximum(self.x - self._lo - np.abs(self.v) * self.tau, 0.0)
         vel = ~pos
-        v_des = np.where(vel & (v_des > 0), np.minimum(v_des, np.sqrt(2 * self.amax * room_hi)),
-                         v_des)
-        v_des = np.where(vel & (v_des < 0), np.maximum(v_des, -np.sqrt(2 * self.amax * room_lo)),
-                         v_des)
+        if vel.any():
+            room_hi = np.maximum(self._hi - self.x - self.v * self.tau, 0.0)
+            room_lo = np.maximum(self.x - self._lo - np.abs(self.v) * self.tau, 0.0)
+            v_des = np.where(vel & (v_des > 0),
+                             np.minimum(v_des, np.sqrt(2 * self.amax * room_hi)), v_des)
+            v_des = np.where(vel & (v_des < 0),
+                             np.maximum(v_des, -np.sqrt(2 * self.amax * room_lo)), v_des)
         v_des = np.where((self.x >= self._hi) & (v_des > 0), 0.0, v_des)
         v_des = np.where((self.x <= self._lo) & (v_des < 0), 0.0, v_des)
         dv = np.clip(v_des - self.v_ref, -self.amax * dt, self.amax * dt)

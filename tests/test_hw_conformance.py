@@ -494,7 +494,9 @@ def test_estop_disables_the_drivers_at_once(link):
     link.ack(link.send(setpoint(1, 6, a3=(AxisMode.VELOCITY, 5958))), n)
     link.wait(lambda: link.dev.v[3] > 0.5e-3, 2.0)
     link.ack(link.send(protocol.Estop(0)), n)
-    assert link.dev.v_ref[3] == 0.0                     # no controlled deceleration: coasting
+    # no controlled deceleration: the drive reference drops to zero at the next 1 ms step
+    link.wait(lambda: link.dev.v_ref[3] == 0.0, 0.05)
+    assert link.dev.state == DeviceState.ESTOP
     time.sleep(0.15)                                    # the motor spins down (time constant)
     x = link.dev.x[3]
     time.sleep(0.1)
