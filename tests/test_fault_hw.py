@@ -248,3 +248,14 @@ def test_jammed_roll_still_stalls(robot):
         rig.wait(1.0)
         evs = [e for e in rig.events() if e.code == FaultCode.STALL]
         assert evs and evs[0].axis == "base_roll"
+
+
+def test_reconnecting_to_a_restarted_device_is_not_a_sensor_fault(robot):
+    rig = stiff(robot)
+    with rig:
+        rig.command(positions={"outer": 1e-3})
+        rig.wait(0.5)
+    with rig:                                   # a new device whose clock starts at 0 again
+        rig.wait(0.1)
+        assert [e for e in rig.events() if e.code == FaultCode.SENSOR] == []
+        rig.command(positions={"outer": 0.5e-3})
