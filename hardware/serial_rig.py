@@ -46,7 +46,7 @@ from hardware.rig_config import RigConfig, frame_wire_bytes, rig_config
 from hardware.safety import validate_frame_shape
 
 
-def cfg_source(robot) -> str:
+def _cfg_source(robot) -> str:
     return getattr(robot, "source", "<rig>") if robot is not None else "<rig>"
 
 
@@ -102,7 +102,7 @@ class SerialRig(Rig):
         if baudrate and need * 10 > 0.8 * baudrate:
             raise RigConfigError("frame_rate_hz", f"{cfg.frame_rate:g} Hz of FRAMEs needs "
                                  f"{need * 10 / 0.8:.0f} baud, the port runs {baudrate}",
-                                 cfg_source(robot))
+                                 _cfg_source(robot))
         self.port = port
         self.baudrate = baudrate
         self.heartbeat_period = heartbeat_period
@@ -161,8 +161,11 @@ class SerialRig(Rig):
             th.start()
             self._threads.append(th)
         deadline = time.monotonic() + self.hello_timeout
-        while self._frame is None and time.monotonic() < deadline:
+        while self._frame is None and time.monotonic() < deadline and self._dead is None:
             time.sleep(0.005)
+        if self._dead is not None:
+            self._close()
+            raise self._dead
         if self._frame is None:
             self._close()
             raise DeviceTimeout(f"{self.port}: the device answered HELLO but sends no FRAMEs")
