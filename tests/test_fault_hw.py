@@ -17,12 +17,6 @@ from hardware.plants import ModelPlant
 from hardware.protocol import DeviceState, FaultCode, Severity
 from hardware.rig_config import rig_config_from_dict
 from hardware.sim_rig import SimulatedRig
-from tacter_ctrl.robot_file import load_robot
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot()
 
 
 @pytest.fixture(scope="module")

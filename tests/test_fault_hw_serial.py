@@ -21,14 +21,8 @@ from hardware.protocol import DeviceState, FaultCode, MsgType, StreamDecoder
 from hardware.rig_config import rig_config
 from hardware.serial_rig import SerialRig
 from hardware.sim_device import SimDevice
-from tacter_ctrl.robot_file import load_robot
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="needs Linux ptys")
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot()
 
 
 class RecordingEmulator(DeviceEmulator):

@@ -44,9 +44,7 @@ from hardware.protocol import (
     FaultCode,
     Severity,
 )
-from hardware.rig_config import rig_config
 from hardware.sim_device import SimDevice
-from tacter_ctrl.robot_file import load_robot
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="needs Linux ptys")
 
@@ -54,13 +52,8 @@ ANSWER_S = CONFORMANCE_ANSWER_S
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return load_robot()
-
-
-@pytest.fixture(scope="module")
-def cfg(robot):
-    return rig_config(robot)
+def cfg(rig_cfg):
+    return rig_cfg
 
 
 class Link:
@@ -135,6 +128,9 @@ class Link:
         return self.answer(protocol.Frame, n)
 
     def hello(self, **kw) -> protocol.Version:
+        """HELLO (a 1 s watchdog unless asked: the test sends no heartbeats between steps,
+        and a loaded machine may take longer than 200 ms between them)."""
+        kw.setdefault("heartbeat_timeout_ms", 1000)
         n = len(self.rx)
         self.send(protocol.Hello(**kw))
         return self.answer(protocol.Version, n)
