@@ -6,8 +6,7 @@ sensor saturation, motor stall, tendon slack). Every clamp or refusal is returne
 :class:`~hardware.frames.FaultEvent`; nothing is clamped silently. The rig decides what to do
 with the events: severity FAULT makes it hold and latch until ``clear_faults()``.
 
-Sensor plausibility (``SENSOR`` faults, :class:`SensorMonitor`): a non-finite or negative
-tension signal, a stuck signal, encoder counts outside the axis' travel or jumping faster than
+Sensor plausibility (``SENSOR`` faults): a non-finite, off-rail or negative tension signal, a stuck signal, encoder counts outside the axis' travel or jumping faster than
 the axis can move, device time running backwards and an unknown device state latch a fault and
 refuse motion while they last. The tension ceiling is *predictive*: a tendon is stopped when the
 tension it will reach at rest (stopping distance at the acceleration limit and the sensor and
@@ -26,7 +25,7 @@ import numpy as np
 from hardware.errors import ProtocolError, SafetyViolation
 from hardware.frames import FaultEvent, RigFrame
 from hardware.protocol import AxisMode, DeviceState, FaultCode, Severity
-from hardware.rig_config import AXIS_TENDON, RigConfig
+from hardware.rig_config import ADC_RAIL_V, AXIS_TENDON, RigConfig
 
 #: The ceiling stop aims at this fraction below the ceiling (sensor gain error, +-2 % RMS).
 CEILING_MARGIN = 0.03
@@ -42,6 +41,8 @@ RATE_WINDOW = 0.03
 #: Extra reaction time of the host -> device stop path (a link round trip), s.
 STOP_LATENCY = 0.004
 _STATES = frozenset(int(s) for s in DeviceState)
+#: A signal this far outside the ADC's 0..3.3 V cannot come from the amplifier.
+RAIL_SLACK_V = 0.05
 
 
 def validate_frame_shape(msg, n_axes: int, n_sensors: int, where: str = "device") -> None:
@@ -268,7 +269,7 @@ class SafetySupervisor:
         for k, i in enumerate(self._sensor_axes):
             name = self.cfg.axes[i].name
             T = float(tens[k])
-            if not math.isfinite(T) or T < -self._neg or f"encoder:{name}" in self.sensor_bad:
+            if f"signal:{name}" in self.sensor_bad or f"encoder:{name}" in self.sensor_bad:
                 continue                                    # SENSOR fault already raised
             self._check_ceiling(k, i, name, t, float(frame.positions[i]), T)
             rng = self.cfg.tension_sensor.range
@@ -321,8 +322,10 @@ class SafetySupervisor:
             sig = float(frame.signals[k])
             T = float(frame.tensions[k])
             key = self._sig_keys[k]
-            if sig != sig or sig in (math.inf, -math.inf):
-                self._sensor(t, key, True, f"{self._sig_names[k]}: tension signal is {sig!r}",
+            if not -RAIL_SLACK_V <= sig <= ADC_RAIL_V + RAIL_SLACK_V:   # NaN fails too
+                what = repr(sig) if not math.isfinite(sig) else f"{sig:.3f} V, outside the " \
+                    f"0..{ADC_RAIL_V} V an amplifier output can take"
+                self._sensor(t, key, True, f"{self._sig_names[k]}: tension signal is {what}",
                              self._sig_names[k], sig)
                 continue
             if T < -self._neg:

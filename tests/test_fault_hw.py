@@ -38,6 +38,8 @@ def _corrupt(frame, kind):
         signals = (math.inf,) + signals[1:]
     elif kind == "negative":
         signals = (0.0,) + signals[1:]              # 0 V: -0.8 N of tension
+    elif kind == "above_rail":
+        signals = signals[:2] + (4.0,)              # beyond the 3.3 V an amplifier gives
     elif kind == "encoder_max":
         counts = (2**31 - 1,) + counts[1:]
     elif kind == "encoder_min":
@@ -50,7 +52,8 @@ def _corrupt(frame, kind):
                           counts, signals)
 
 
-@pytest.mark.parametrize("kind", ["nan", "inf", "negative", "encoder_max", "encoder_min",
+@pytest.mark.parametrize("kind", ["nan", "inf", "negative", "above_rail", "encoder_max",
+                                  "encoder_min",
                                   "time_backwards", "state"])
 def test_implausible_frame_latches_a_sensor_fault_and_refuses_motion(robot, kind):
     with stiff(robot) as rig:
