@@ -401,14 +401,37 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
             axes.append(base[name])
         else:
             axes.append(_axis(name, robot, travel, min_stroke, source))
-    if travel * cpr * gear / lead > I32_MAX:
+    cpm_drive = cpr * gear / lead
+    _check_axes(axes, travel, min_stroke, cpm_drive, rpm / 60.0 * lead, source)
+    tension = _tension_sensor(d["tension_sensor"], axes, source)
+    sensors = tension.sensors
+    drive = _drive_train(d.get("drive_train", {}), source)
+    safety = _safety(d.get("safety", {}), axes, tension, cpm_drive, source)
+    frame_timeout = safety.frame_timeout
+    n_sens = len(sensors)
+    rate_hi = min(MAX_DEVICE_FRAME_RATE_HZ, max_frame_rate(len(axes), n_sens))
+    rate_lo = max(MIN_FRAME_RATE_HZ, 5.0 / frame_timeout)
+    _within("frame_rate_hz", rate, rate_lo, rate_hi, f"at least 5 frames per "
+            f"frame_timeout_ms, at most what a 1 Mbaud link carries for {len(axes)} axes and "
+            f"{n_sens} sensors (and the device's 1 kHz)", source, "Hz")
+    # output-shaft rpm -> carriage m/s
+    return RigConfig(
+        gear_ratio=gear, counts_per_motor_rev=cpr, lead=lead,
+        max_speed=rpm / 60.0 * lead, max_acceleration=rpm_s / 60.0 * lead,
+        translation_travel=travel, axes=tuple(axes), tension_sensor=tension, drive_train=drive,
+        safety=safety, frame_rate=rate, tendon_min_stroke=min_stroke)
+
+
+def _check_axes(axes, travel: float, min_stroke: float, cpm_drive: float,
+                drive_speed: float, source: str) -> None:
+    """Travel and speed of every axis fit the wire's i32; the slack stroke is inside travel."""
+    if travel * cpm_drive > I32_MAX:
         raise RigConfigError("translation_travel_mm", f"{travel * 1e3:g} mm does not fit the "
                              "wire's i32 positions", source)
     tendon_strokes = [a.max for a in axes if a.kind == AXIS_TENDON]
     if tendon_strokes:
         _within("tendon_min_stroke_mm", min_stroke * 1e3, -min(tendon_strokes) * 1e3, 0.0,
                 "no further below taut zero than the shortest tendon stroke", source, "mm")
-    cpm_drive = cpr * gear / lead
     for a in axes:
         cpu = a.counts_per_unit or cpm_drive
         reach = max(abs(a.min), abs(a.max)) * cpu
@@ -419,11 +442,14 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
                                                                   "tendon_min_stroke_mm")
             raise RigConfigError(key, f"axis {a.name}: travel of {reach:.3g} counts does not "
                                  "fit the wire's i32 positions", source)
-        if (a.max_speed or rpm / 60.0 * lead) * cpu > I32_MAX:
+        if (a.max_speed or drive_speed) * cpu > I32_MAX:
             raise RigConfigError("motor_max_speed_rpm", f"axis {a.name}: speed does not fit "
                                  "the wire's i32 counts/s", source)
 
-    ts = _keys(d["tension_sensor"], "tension_sensor.", _SENSOR_REQUIRED, _SENSOR_OPTIONAL,
+
+def _tension_sensor(raw, axes, source: str) -> TensionSensorConfig:
+    """``tension_sensor`` block -> :class:`TensionSensorConfig` (rated range, rails, gains)."""
+    ts = _keys(raw, "tension_sensor.", _SENSOR_REQUIRED, _SENSOR_OPTIONAL,
                source)
     w = "tension_sensor."
     gamma = math.radians(_num(ts, "gamma_deg", w, source=source))
@@ -470,16 +496,19 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
             raise RigConfigError(f"{sw}gain_n_per_v", f"full scale {range_n:g} N reads "
                                  f"{full:.2f} V, beyond the {ADC_RAIL_V} V ADC rail: the "
                                  "tension ceiling could not be seen", source)
-    tension = TensionSensorConfig(
+    return TensionSensorConfig(
         gamma=gamma, range=range_n,
         amplifier_gain=amp, lowpass_hz=_num(ts, "lowpass_hz", w, positive=True, source=source),
         sensitivity=sens, offset=offset,
         noise=_num(ts, "noise_mv", w, 2.0, source=source) * 1e-3, sensors=sensors)
 
-    dt = _keys(d.get("drive_train", {}), "drive_train.", set(), _DRIVE_KEYS, source)
+
+def _drive_train(raw, source: str) -> DriveTrainConfig:
+    """``drive_train`` block (simulation parameters) -> :class:`DriveTrainConfig`."""
+    dt = _keys(raw, "drive_train.", set(), _DRIVE_KEYS, source)
     base = DriveTrainConfig()
     w = "drive_train."
-    drive = DriveTrainConfig(
+    return DriveTrainConfig(
         compliance=_num(dt, "compliance_um_per_n", w, base.compliance * 1e6,
                         source=source) * 1e-6,
         backlash=_num(dt, "backlash_um", w, base.backlash * 1e6, source=source) * 1e-6,
@@ -491,7 +520,13 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
         position_gain=_num(dt, "position_gain_per_s", w, base.position_gain, positive=True,
                            source=source))
 
-    sf = _keys(d.get("safety", {}), "safety.", set(), _SAFETY_KEYS, source)
+
+def _safety(raw, axes, tension: TensionSensorConfig, cpm_drive: float,
+            source: str) -> SafetyConfig:
+    """``safety`` block -> :class:`SafetyConfig`, every number inside its rated bound."""
+    sensors = tension.sensors
+    tendon_strokes = [a.max for a in axes if a.kind == AXIS_TENDON]
+    sf = _keys(raw, "safety.", set(), _SAFETY_KEYS, source)
     b = SafetyConfig()
     w = "safety."
     ceiling = _num(sf, "tension_ceiling_n", w, None, allow_none=True, source=source)
@@ -546,7 +581,7 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
         1.0, "a fraction of the tension", source)
     heartbeat = ms("heartbeat_timeout_ms", b.heartbeat_timeout)
     frame_timeout = ms("frame_timeout_ms", b.frame_timeout)
-    safety = SafetyConfig(
+    return SafetyConfig(
         tension_ceiling=ceiling,
         heartbeat_timeout=heartbeat,
         frame_timeout=frame_timeout,
@@ -562,19 +597,6 @@ def rig_config_from_dict(rig: Mapping[str, Any], robot=None, source: str = "<rig
                            "a window of the tension history"),
         collapse_min=collapse_min,
         on_violation=policy)
-    n_sens = len(sensors)
-    rate_hi = min(MAX_DEVICE_FRAME_RATE_HZ, max_frame_rate(len(axes), n_sens))
-    rate_lo = max(MIN_FRAME_RATE_HZ, 5.0 / frame_timeout)
-    _within("frame_rate_hz", rate, rate_lo, rate_hi, f"at least 5 frames per "
-            f"frame_timeout_ms, at most what a 1 Mbaud link carries for {len(axes)} axes and "
-            f"{n_sens} sensors (and the device's 1 kHz)", source, "Hz")
-
-    # output-shaft rpm -> carriage m/s
-    return RigConfig(
-        gear_ratio=gear, counts_per_motor_rev=cpr, lead=lead,
-        max_speed=rpm / 60.0 * lead, max_acceleration=rpm_s / 60.0 * lead,
-        translation_travel=travel, axes=tuple(axes), tension_sensor=tension, drive_train=drive,
-        safety=safety, frame_rate=rate, tendon_min_stroke=min_stroke)
 
 
 def _base_stage(raw, accel_per_speed: float, counts_per_turn: float,

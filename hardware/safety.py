@@ -6,13 +6,14 @@ sensor saturation, motor stall, tendon slack). Every clamp or refusal is returne
 :class:`~hardware.frames.FaultEvent`; nothing is clamped silently. The rig decides what to do
 with the events: severity FAULT makes it hold and latch until ``clear_faults()``.
 
-Sensor plausibility (``SENSOR`` faults): a non-finite, off-rail or negative tension signal, a stuck signal, encoder counts outside the axis' travel or jumping faster than
-the axis can move, device time running backwards and an unknown device state latch a fault and
-refuse motion while they last. The tension ceiling is *predictive*: a tendon is stopped when the
-tension it will reach at rest (stopping distance at the acceleration limit and the sensor and
-motor lags, times the measured stiffness) reaches the ceiling less a margin; a tension above the
-ceiling makes the rig back that tendon off until it is below. Velocity commands are stopped at
-the soft travel limits with an event.
+Sensor plausibility (``SENSOR`` faults): a non-finite, off-rail, negative or stuck tension
+signal, encoder counts outside the axis' travel or jumping faster than the axis can move,
+device time running backwards and an unknown device state latch a fault and refuse motion
+while they last. The tension ceiling is *predictive*: a tendon is stopped when the tension it
+will reach at rest (stopping distance at the acceleration limit and the sensor and motor lags,
+times the measured stiffness) reaches the ceiling less a margin; a tension above the ceiling
+makes the rig back that tendon off until it is below. Velocity commands are stopped at the
+soft travel limits with an event.
 """
 
 from __future__ import annotations
