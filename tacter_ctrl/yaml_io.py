@@ -320,7 +320,7 @@ def check_color(value: Any, fail: Callable[[str], Any]) -> tuple[float, float, f
         h = value[1:] if value.startswith("#") else ""
         if len(h) != 6 or any(c not in "0123456789abcdefABCDEF" for c in h):
             fail(f"{fix}, got {value!r}")
-        return tuple(int(h[i:i + 2], 16) / 255.0 for i in (0, 2, 4))
+        return (int(h[0:2], 16) / 255.0, int(h[2:4], 16) / 255.0, int(h[4:6], 16) / 255.0)
     if (not isinstance(value, list | tuple) or len(value) != 3
             or not all(_is_number(v) and math.isfinite(v) for v in value)):
         fail(f"{fix}, got {_show(value)}")
@@ -329,7 +329,7 @@ def check_color(value: Any, fail: Callable[[str], Any]) -> tuple[float, float, f
         fail(f"{fix} with components in [0, 1] or [0, 255], got {_show(value)}")
     if max(rgb) > 1:
         rgb = [v / 255.0 for v in rgb]
-    return tuple(rgb)
+    return (rgb[0], rgb[1], rgb[2])
 
 
 def _kind(v: Any) -> str:

@@ -8,14 +8,8 @@ import pytest
 from tacter_ctrl.errors import InputError
 from tacter_ctrl.ik import IKProblem, IKSolver, coordinates, tendon_pairs
 from tacter_ctrl.ik.problem import resolve
-from tacter_ctrl.robot_file import load_robot
 
 TARGET = np.array([0.005, 0.0, 0.045])
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return load_robot()
 
 
 @pytest.fixture(scope="module")

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -99,7 +100,7 @@ class ClearanceSpec:
         the entry port and the obstacle field may legitimately be tight).
     """
 
-    field: object
+    field: Any  # casadi.Function
     margin: float = 0.0
     body_radius: bool = False
     stride: int = 3
@@ -290,7 +291,7 @@ def tendon_pairs(robot: Robot, tol: float = 1e-9) -> list[tuple[int, int]]:
             if b in used or tt[a] != tt[b]:
                 continue
             pa, pb = tds[a].position, tds[b].position
-            if np.linalg.norm(pa + pb) <= tol * max(1.0, np.linalg.norm(pa)) and \
+            if np.linalg.norm(pa + pb) <= tol * max(1.0, float(np.linalg.norm(pa))) and \
                     np.linalg.norm(pa) > 0:
                 out.append((a, b))
                 used |= {a, b}

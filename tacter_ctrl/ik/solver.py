@@ -107,7 +107,7 @@ _IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
 
 @dataclass
 class _Nlp:
-    solver: object
+    solver: ca.Function
     n_free: int
     n_x: int  # extra shooting variables (0 or 3)
     lbg: np.ndarray
@@ -223,7 +223,7 @@ class IKSolver:
         if best_a is not None:
             return self._finish(problem, layout, best_a, t0, iterations, starts)
         # --- phase B: closest reachable point
-        best_b = None
+        best_b: _Outcome | None = None
         for seed, _ in seeds[: self.options.n_starts]:
             out = self._run("B", problem, layout, topo, seed)
             iterations += out.iterations
@@ -232,6 +232,8 @@ class IKSolver:
                 best_b = out
             if best_b.error_mm * 1e-3 <= self.options.tol:
                 break
+        if best_b is None:  # n_starts >= 1 and seeds is never empty: a bug if reached
+            raise RuntimeError("IK phase B ran no start")
         if best_b.error_mm * 1e-3 <= self.options.tol:
             out = self._run("A", problem, layout, topo, _Start(best_b.z, best_b.signs, best_b.x))
             iterations += out.iterations
@@ -347,7 +349,8 @@ class IKSolver:
         pairs = list(layout.pairs)
         sign = np.where(Zt[:, pairs] < 0, -1, 1) if pairs else np.ones((len(top), 0), int)
         gap = self.options.branch_gap
-        firsts, rest = [], []
+        firsts: list = []
+        rest: list = []
         seen: set[tuple] = set()
         for row, i in enumerate(top):
             signs = tuple(int(v) for v in sign[row])
@@ -534,7 +537,7 @@ class IKSolver:
             ok = feasible
             if not feasible:
                 err = np.inf
-        return _Outcome(zv, xv, start.signs, cost, err, ok, iters)
+        return _Outcome(zv, xv, start.signs, cost, err, bool(ok), iters)
 
     def _shooting_guess(self, layout, problem, start, zv) -> np.ndarray:
         q = layout.q_from_free(zv)
@@ -563,7 +566,8 @@ class IKSolver:
             clear = problem.clearance
             topo = self.model.topology(act)
             idx, rad = self._clearance_nodes(clear, layout, problem, topo)
-            pts = fk.backbone[idx] @ problem.base_pose[:3, :3].T + problem.base_pose[:3, 3]
+            T = problem.base_pose if problem.base_pose is not None else np.eye(4)
+            pts = fk.backbone[idx] @ T[:3, :3].T + T[:3, 3]
             d = np.asarray(clear.field.map(len(idx))(pts.T)).ravel()
             min_clear = float(np.min(d - clear.margin - rad))
             if min_clear < -1e-7:
@@ -580,8 +584,8 @@ class IKSolver:
         coords = {layout.coordinates[i].name: float(v)
                   for i, v in zip(layout.free, out.z, strict=True)}
         allv = layout.coordinate_values(q)
-        for i, c in enumerate(layout.coordinates):
-            coords.setdefault(c.name, float(allv[i]))
+        for i, coord in enumerate(layout.coordinates):
+            coords.setdefault(coord.name, float(allv[i]))
         cost = self._cost(problem, layout, q, fk)
         return IKResult(actuation=act, coordinates=coords, tip_position=tip,
                         tip_rotation=np.asarray(fk.tip_rotation), target=problem.target,

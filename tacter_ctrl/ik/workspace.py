@@ -97,7 +97,7 @@ def sample_workspace(model: TactModel, n: int = 20000, rolls: int = 0, seed: int
     pts, strokes = evaluate(model, coords, vals, roll)
     ok = np.all(strokes <= np.array([td.max_stroke for td in model.robot.tendons]), axis=1)
     names = tuple(c.name for c in coords) + (("base_roll",) if rolls else ())
-    if rolls:
+    if roll is not None:
         vals = np.concatenate([vals, roll[:, None]], axis=1)
     return WorkspaceSamples(pts[ok], vals[ok], names)
 
@@ -111,7 +111,7 @@ def random_configurations(model: TactModel, n: int, seed: int, max_tension: floa
     (reachable IK targets for tests and benchmarks)."""
     rng = np.random.default_rng(seed)
     max_stroke = np.array([td.max_stroke for td in model.robot.tendons])
-    out = []
+    out: list = []
     while len(out) < n:
         side = "inner_left" if rng.random() < 0.5 else "inner_right"
         act = model.actuation(tensions={"outer": rng.uniform(0, max_tension),

@@ -51,7 +51,7 @@ class Actuation:
     @property
     def has_load(self) -> bool:
         """True when external loads (tip wrench or gravity) make the closed form inexact."""
-        return self._has_load
+        return bool(self.__dict__["_has_load"])
 
     def replace(self, **changes) -> Actuation:
         """Copy with some fields changed (arrays are copied)."""
