@@ -3,10 +3,11 @@ recorded and a Python hang in a Dask worker thread hits its deadline (healthy qu
 instant stand-in in the default run, the real planner under -m slow), and one real query runs
 through the ``--scheduler`` path."""
 
+import functools
 import time
 
 import pytest
-from test_feas_faults import standin_query
+from test_feas_faults import standin_query, with_faults
 from tolerances_feas import FAULT_TIMEOUT, TIME_LIMIT
 
 from planners.feasibility import ResultStore, StudySpec, run_query, run_study
@@ -21,16 +22,8 @@ def _dask_faults(q):
             time.sleep(0.005)  # the real queries in the other thread keep the GIL's time
 
 
-def dask_faults(q):
-    """The faults above; the rest answers at once."""
-    _dask_faults(q)
-    return standin_query(q)
-
-
-def dask_faults_real(q):
-    """The faults above; the rest is the real query."""
-    _dask_faults(q)
-    return run_query(q)
+dask_faults = functools.partial(with_faults, _dask_faults, standin_query)
+dask_faults_real = functools.partial(with_faults, _dask_faults, run_query)
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,7 @@ deadlines, dead workers), so the healthy queries run a stand-in that answers at 
 query under faults runs in the slow tier, and the real query on a pool in
 ``test_feas_study.py``. The query functions are module-level, so spawned workers import them."""
 
+import functools
 import os
 import time
 
@@ -40,16 +41,16 @@ def _faults(q):
         os._exit(3)
 
 
-def faulty_query(q):
-    """The faults above; the rest answers at once."""
-    _faults(q)
-    return standin_query(q)
+def with_faults(faults, healthy, q):
+    """``faults(q)`` (raises, hangs or dies for the faulty targets), then ``healthy(q)``."""
+    faults(q)
+    return healthy(q)
 
 
-def faulty_real_query(q):
-    """The faults above; the rest is the real query."""
-    _faults(q)
-    return run_query(q)
+#: the faults above; the rest answers at once, or is the real query (picklable partials of
+#: module-level functions, for the process pool)
+faulty_query = functools.partial(with_faults, _faults, standin_query)
+faulty_real_query = functools.partial(with_faults, _faults, run_query)
 
 
 def busy_query(q):
