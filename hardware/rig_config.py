@@ -604,7 +604,7 @@ def _base_stage(raw, accel_per_speed: float, counts_per_turn: float,
     """Axis configs of the base stage (``base_insertion``, ``base_roll``) from ``base_stage``.
 
     Defaults: insertion 0..40 mm on a 2 mm lead screw with the tendon drive's motor (counts per
-    turn), 5 mm/s; roll -90..90 deg at 100 counts per degree, 20 deg/s. Acceleration keeps
+    turn), 5 mm/s; roll -180..180 deg at 100 counts per degree, 20 deg/s. Acceleration keeps
     the tendon drive's ratio to speed.
     """
     w = "base_stage."
