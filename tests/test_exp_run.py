@@ -21,18 +21,50 @@ def robot():
     return load_robot(None)
 
 
-@pytest.fixture(scope="module", params=[
-    pytest.param(12, id="12-steps", marks=pytest.mark.integration),
-    pytest.param(15, id="paper-15-steps", marks=[pytest.mark.integration, pytest.mark.slow])])
-def run_dir(request, tmp_path_factory):
-    """The protocol through the CLI: 12 steps to the maximum stroke in the default run (the
-    same stops, 20 % fewer poses), the paper's 15 under -m slow."""
-    out = tmp_path_factory.mktemp("paper13")
+def _protocol(out, *extra):
     rc = main(["experiment", "--protocol", "paper13", "--rig", "sim", "--sim-dt-ms", "10",
-               "--steps", str(request.param),
-               "--sim-ideal-sensors", "--seed", "5", "-o", str(out)])
+               *extra, "--sim-ideal-sensors", "--seed", "5", "-o", str(out)])
     assert rc == 0
     return out
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    """The whole protocol through the CLI (13 configurations, the paper's 15 steps): 30-60 s
+    of simulation, so the tests that need it (the table of every group, calibration) are in
+    the slow tier; the default run has the three-configuration run below."""
+    return _protocol(tmp_path_factory.mktemp("paper13"))
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    """Three configurations (outer straight, outer bent, inner alone), 12 steps."""
+    return _protocol(tmp_path_factory.mktemp("paper13_short"), "--configs",
+                     "OS-IF-L,OB-IF-R,IO-L", "--steps", "12")
+
+
+@pytest.mark.integration
+def test_short_protocol_writes_table_plot_log_and_stops(short_run):
+    text = (short_run / "validation_table.txt").read_text()
+    assert "Outer Straight" in text and "Outer Bent" in text and "Inner robot alone" in text
+    rows = list(csv.DictReader((short_run / "validation_table.csv").open()))
+    groups = {(r["outer"], r["inner"]): r for r in rows}
+    for key in (("OS", "IF"), ("OB", "IF")):
+        g = groups[key]
+        assert int(g["poses"]) >= 5
+        assert 0 < float(g["mean_mm"]) <= float(g["max_mm"]) < 20
+    png = short_run / "tip_paths.png"
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = json.loads((short_run / "summary.json").read_text())
+    stops = summary["stops"]
+    outer = [s for s in stops if s["axis"] == "outer"]
+    assert len(outer) == 1 and len(stops) == 1 + 3
+    assert outer[0]["reason"] == "tension ceiling" and 0 < outer[0]["reached_mm"] < 7.0
+    assert outer[0]["tension_n"] < 7.7
+    assert (short_run / "experiment_steps.json").is_file()
+    rec = load_recording(short_run / "experiment.mcap", load_robot(None))
+    assert {st.config for st in rec.steps} == {"OS-IF-L", "OB-IF-R", "IO-L"}
+    assert len(rec.steps) >= sum(int(r["poses"]) for r in rows)   # + start and unload steps
 
 
 @pytest.fixture(scope="module")
@@ -41,6 +73,8 @@ def result(run_dir, robot):
     return calibrate([rec], robot)
 
 
+@pytest.mark.slow
+@pytest.mark.integration
 def test_protocol_writes_table_plot_and_log(run_dir):
     text = (run_dir / "validation_table.txt").read_text()
     assert "Outer Straight" in text and "Outer Bent" in text and "Inner robot alone" in text
@@ -66,6 +100,7 @@ def test_protocol_writes_table_plot_and_log(run_dir):
     assert (run_dir / "experiment_steps.json").is_file()
 
 
+@pytest.mark.slow
 def test_calibration_recovers_the_true_parameters(result, robot):
     print(format_parameters(result))
     truth = TruthPerturbation()
@@ -92,6 +127,7 @@ def test_calibration_recovers_the_true_parameters(result, robot):
     assert result.success
 
 
+@pytest.mark.slow
 def test_calibration_cuts_held_out_error(result):
     assert set(result.test).isdisjoint(result.train) and len(result.test) == 6
     before, after = result.before.overall_mean, result.after.overall_mean
@@ -101,6 +137,7 @@ def test_calibration_cuts_held_out_error(result):
         assert result.after.groups[key].mean < g.mean
 
 
+@pytest.mark.slow
 def test_calibrate_cli_writes_a_loadable_robot(run_dir, tmp_path, capsys):
     out = tmp_path / "robot_calibrated.yaml"
     rc = main(["calibrate", "--data", str(run_dir / "experiment.mcap"), "--params",
@@ -119,6 +156,7 @@ def test_calibrate_cli_writes_a_loadable_robot(run_dir, tmp_path, capsys):
     assert not list(tmp_path.glob(".*.tmp"))
 
 
+@pytest.mark.slow
 def test_calibrate_cli_bad_parameter(run_dir, tmp_path, capsys):
     rc = main(["calibrate", "--data", str(run_dir), "--params", "stiffness", "-o",
                str(tmp_path / "x.yaml")])
