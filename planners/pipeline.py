@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,6 +29,10 @@ class PlanResult:
         failure) so it can be saved and reported.
     path : PathResult or None — the OMPL query.
     goal_time, planning_time, postprocess_time, total_time : float, s
+    clearance : dict name -> ClosestCall — exact closest approach of the whole planned body
+        (flexible part and shaft) to every wall and critical structure;
+    role_clearance : dict role -> ClosestCall — exact minimum per role (free space: the
+        smallest margin slack to the union of the lumens). Empty on failure.
     """
 
     success: bool
@@ -39,6 +43,43 @@ class PlanResult:
     planning_time: float
     postprocess_time: float
     total_time: float
+    clearance: dict = field(default_factory=dict)
+    role_clearance: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ClosestCall:
+    """Where and how close the planned body comes to a structure (SI).
+
+    name, role : str;  gap : m, exact mesh distance d - r (``lower_bound`` False) or a lower
+    bound of it;  slack : m, gap - margin;  sample : int;  t : s, sample time;  arc : m,
+    arc length along the body from the base of the flexible section (negative: on the shaft);
+    body_point, surface_point : (3,) m, anatomy frame;  lower_bound : bool
+    """
+
+    name: str
+    role: str
+    gap: float
+    slack: float
+    sample: int
+    t: float
+    arc: float
+    body_point: tuple
+    surface_point: tuple
+    lower_bound: bool = False
+
+
+def closest_calls(ver, t: np.ndarray) -> tuple[dict, dict]:
+    """(per structure, per role) :class:`ClosestCall` from a verification and sample times."""
+
+    def call(a):
+        k = int(ver.owner[a.index])
+        return ClosestCall(a.name, a.role, float(a.gap), float(a.slack), k, float(t[k]),
+                           float(ver.arc[a.index]), tuple(map(float, a.body_point)),
+                           tuple(map(float, a.surface_point)), bool(a.lower_bound))
+
+    return ({n: call(a) for n, a in ver.approaches.items()},
+            {r: call(a) for r, a in ver.roles.items()})
 
 
 def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1,
@@ -95,8 +136,8 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
         planning_time=res.planning_time, total_time=0.0,
         path_length_tip=float(np.linalg.norm(np.diff(ver.tip, axis=0), axis=1).sum()),
         path_length_q=float(np.linalg.norm(np.diff(u, axis=0), axis=1).sum()),
-        min_clearance={r: float(g.min()) for r, g in ver.gap.items()},
-        min_slack=float(ver.slack.min()), follow_leader_deviation=ftl,
+        min_clearance={r: a.gap for r, a in ver.roles.items()},
+        min_slack=ver.min_slack, follow_leader_deviation=ftl,
         validity_checks=res.state_checks, waypoints=len(res.path), verified=ver.ok,
         goal_error=float(np.linalg.norm(ver.tip[-1] - problem.target_point)),
         duration=float(t[-1]))
@@ -112,16 +153,39 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
     else:
         reason = f"goal error {stats.goal_error * 1e3:.3f} mm above the tolerance"
     p = Plan(**base, success=ok, stats=stats, trajectory=traj, reason=None if ok else reason)
-    return PlanResult(ok, reason, p, res, problem.build_time, res.planning_time, t_post, total)
+    calls, role_calls = closest_calls(ver, t)
+    return PlanResult(ok, reason, p, res, problem.build_time, res.planning_time, t_post, total,
+                      calls, role_calls)
+
+
+def _call_dict(c: ClosestCall) -> dict:
+    return {"structure": c.name, "role": c.role, "clearance_mm": round(c.gap * 1e3, 4),
+            "clearance_lower_bound": c.lower_bound, "slack_mm": round(c.slack * 1e3, 4),
+            "s_mm": round(c.arc * 1e3, 2), "t_s": round(c.t, 3), "sample": c.sample,
+            "body_point_mm": [round(x * 1e3, 3) for x in c.body_point],
+            "surface_point_mm": [round(x * 1e3, 3) for x in c.surface_point]}
+
+
+def format_clearance(gap: float, lower_bound: bool) -> str:
+    """'4.210' (exact) or '> 3.030' (a lower bound), mm."""
+    return f"{'> ' if lower_bound else ''}{gap * 1e3:.3f}"
 
 
 def summary(result: PlanResult) -> dict:
-    """JSON-ready summary (mm, s) of a plan result (the CLI's ``--json``)."""
+    """JSON-ready summary (mm, s) of a plan result (the CLI's ``--json``).
+
+    Clearances: ``min_clearance_mm`` per role with ``min_clearance_lower_bound`` per role
+    (True only where the value is a bound, not an exact mesh distance); ``clearance`` per
+    role and per wall / critical structure with where (``s_mm`` along the body from the base
+    of the flexible section, negative on the shaft) and when (``t_s``) it occurs.
+    """
     s = result.plan.stats
 
     def mm(v):
         return None if not math.isfinite(v) else round(v * 1e3, 4)
 
+    roles = result.role_clearance
+    bound = {k: bool(roles[k].lower_bound) if k in roles else True for k in s.min_clearance}
     return {"success": result.success, "reason": result.reason,
             "planner": result.plan.planner, "seed": result.plan.seed,
             "target": result.plan.target_name,
@@ -130,6 +194,10 @@ def summary(result: PlanResult) -> dict:
             "total_time_s": round(result.total_time, 4),
             "path_length_tip_mm": round(s.path_length_tip * 1e3, 3),
             "min_clearance_mm": {k: round(v * 1e3, 4) for k, v in s.min_clearance.items()},
+            "min_clearance_lower_bound": bound,
+            "clearance": {"roles": {k: _call_dict(c) for k, c in roles.items()},
+                          "structures": {k: _call_dict(c)
+                                         for k, c in result.clearance.items()}},
             "min_slack_mm": mm(s.min_slack),
             "follow_leader_deviation_mm": mm(s.follow_leader_deviation),
             "goal_error_mm": mm(s.goal_error), "duration_s": round(s.duration, 3),
@@ -138,4 +206,5 @@ def summary(result: PlanResult) -> dict:
             "samples": None if result.plan.trajectory is None else result.plan.trajectory.n}
 
 
-__all__ = ["BASE_AXES", "PlanResult", "plan", "summary"]
+__all__ = ["BASE_AXES", "ClosestCall", "PlanResult", "closest_calls", "format_clearance", "plan",
+           "summary"]

@@ -120,3 +120,35 @@ def rucker_webster_bvp(kse, kbt, tendons, length, tip_force, tip_moment, tol=1e-
         raise RuntimeError(f"reference BVP failed: {sol.message}")
     tip = sol.sol(1.0)[18 * (K - 1):18 * K]
     return tip[0:3], tip[3:12].reshape(3, 3)
+
+
+def point_mesh_distance(points, vertices, faces, chunk: int = 256):
+    """Unsigned distance of points (m, 3) to a triangle mesh by brute force over every face
+    (plane distance where the projection falls inside, else the nearest edge): the slow,
+    independent check of the AABB-tree queries. Returns (m,) float."""
+    P = np.asarray(points, float)
+    V = np.asarray(vertices, float)
+    F = np.asarray(faces, int)
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+
+    def seg(p, x, y):  # (m, 1, 3) to segments (1, F, 3)
+        d = y - x
+        t = np.clip(np.einsum("mfk,fk->mf", p - x, d) / np.einsum("fk,fk->f", d, d), 0, 1)
+        return np.linalg.norm(p - (x + t[..., None] * d), axis=2)
+
+    out = np.empty(len(P))
+    for i in range(0, len(P), chunk):
+        p = P[i:i + chunk, None, :]
+        h = np.einsum("mfk,fk->mf", p - a, n)
+        q = p - h[..., None] * n
+        # inside test: same side of every edge
+        s1 = np.einsum("mfk,fk->mf", np.cross(b - a, q - a), n)
+        s2 = np.einsum("mfk,fk->mf", np.cross(c - b, q - b), n)
+        s3 = np.einsum("mfk,fk->mf", np.cross(a - c, q - c), n)
+        inside = (s1 >= 0) & (s2 >= 0) & (s3 >= 0)
+        d = np.where(inside, np.abs(h), np.inf)
+        d = np.minimum(d, np.minimum(seg(p, a, b), np.minimum(seg(p, b, c), seg(p, c, a))))
+        out[i:i + chunk] = d.min(axis=1)
+    return out

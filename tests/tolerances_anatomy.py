@@ -19,3 +19,8 @@ MARCHING_CUBES = 0.6e-3
 # trilinear interpolant is piecewise smooth, away from cell faces the FD is exact to ~1e-6.
 FD_STEP = 1e-6
 FD_GRADIENT = 1e-3
+#: Reported clearances against the exact mesh distance (issue 14), m: a reported value must
+#: equal the exact mesh distance at its point to this and no body point may be closer by more.
+REPORTED_CLEARANCE = 0.05e-3
+#: Exact evaluations agree with the brute-force oracle to round-off (AABB tree vs every face), m.
+EXACT_DISTANCE = 1e-9

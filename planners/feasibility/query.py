@@ -18,9 +18,10 @@ re-verification against the exact distance fields, follow-the-leader metric). Me
 
 * ``clearance_mm[name]``: min over the re-verified samples (tip steps <= 0.1 mm) of the
   distance from the flexible body (outer and exposed inner robot) to the critical structure
-  minus the body radius, mm (surface gap; margins not subtracted). Beyond the distance grids'
-  band (5 mm) exact mesh distances are used on a subsample refined around the closest sample.
-  ``min_clearance_mm`` is the smallest, ``closest_structure`` its structure.
+  minus the body radius, mm (surface gap; margins not subtracted): the exact mesh distance
+  minimum over every node of every sample, also beyond the distance grids' 5 mm band (the
+  grids only prune points that cannot be closest). ``min_clearance_mm`` is the smallest,
+  ``closest_structure`` its structure.
 * ``wall_clearance_mm``: the pipeline's minimum surface gap to walls and to the free-space
   boundary (body and shaft).
 * ``tip_error_mm``: |tip - target| at the end of the plan; ``ik_tip_error_mm``: the IK's
@@ -50,8 +51,6 @@ OUTCOMES = ("planned", "no_plan", "unverified", "blocked", "unreachable", "start
             "invalid_target", "error", "timeout", "crashed")
 #: Status of the execution (``ok``: the query ran to an outcome).
 STATUSES = ("ok", "error", "timeout", "crashed")
-#: Path samples with exact distances when a structure is beyond the distance grids.
-EXACT_SAMPLES = 40
 
 
 @dataclass(frozen=True, eq=False)
@@ -270,33 +269,15 @@ def closest_approach(pb) -> float:
 
 
 def _structure_gap(field_, s, nodes: np.ndarray, radius: np.ndarray) -> tuple[float, int, int]:
-    """(min gap m, sample, node) of the body (k, n, 3) to one structure. Grid values first;
-    when every point is beyond the grid's band (saturated), exact distances on a subsample
-    (every 4th node of <= EXACT_SAMPLES samples), refined around the closest sample."""
+    """(min gap m, sample, node) of the body (k, n, 3) to one structure: the exact mesh
+    distance minimum over every node of every sample
+    (:func:`tacter_ctrl.anatomy.clearance.structure_approaches`; grid values only prune)."""
+    from tacter_ctrl.anatomy.clearance import structure_approaches
+
     k, n, _ = nodes.shape
-    gap = (field_.distance(s.name, nodes.reshape(-1, 3)).reshape(k, n) - radius[None, :])
-    sat = field_.band - 1e-9
-    if np.any(gap + radius[None, :] < sat):
-        i = int(np.argmin(gap))
-        return float(gap.flat[i]), *divmod(i, n)
-    ks = np.unique(np.linspace(0, k - 1, min(k, EXACT_SAMPLES)).round().astype(int))
-    ns = np.arange(0, n, 4)
-    if ns[-1] != n - 1:
-        ns = np.append(ns, n - 1)
-    sub = nodes[np.ix_(ks, ns)]
-    d = field_.distance(s.name, sub.reshape(-1, 3), exact=True).reshape(len(ks), len(ns))
-    g = d - radius[ns][None, :]
-    j = int(np.argmin(g))
-    kb = int(ks[j // len(ns)])
-    step = max(1, int(math.ceil(k / max(1, len(ks)))))
-    kk = np.arange(max(0, kb - step), min(k, kb + step + 1), max(1, step // 4))
-    d2 = field_.distance(s.name, nodes[kk].reshape(-1, 3), exact=True).reshape(len(kk), n)
-    g2 = d2 - radius[None, :]
-    i2 = int(np.argmin(g2))
-    if g2.flat[i2] <= g.flat[j]:
-        a, b = divmod(i2, n)
-        return float(g2.flat[i2]), int(kk[a]), int(b)
-    return float(g.flat[j]), kb, int(ns[j % len(ns)])
+    a = structure_approaches(field_, nodes.reshape(-1, 3), np.tile(radius, k),
+                             roles=(s.role,), names=(s.name,))[s.name]
+    return float(a.gap), *divmod(int(a.index), n)
 
 
 def path_metrics(pb, Q: np.ndarray) -> dict:

@@ -122,7 +122,8 @@ class ClearanceField:
     Build with :meth:`build`. Queries are vectorised: points (n, 3) in metres in the anatomy
     frame. Inside a structure's grid the value is trilinear; outside it, a point whose distance
     to the structure's bounding box is at least ``band`` gets the saturated value, otherwise
-    the exact mesh distance (trimesh).
+    the exact mesh distance (libigl; trimesh with gradients). ``exact=True`` queries use
+    trimesh, independent of the libigl code that builds the grids.
 
     Attributes
     ----------
@@ -226,11 +227,11 @@ class ClearanceField:
             do = np.full(len(po), sat)
             go = np.zeros((len(po), 3))
             if (~far).any():
-                res = _exact(s, po[~far], gradient, self.band)
                 if gradient:
-                    do[~far], go[~far] = res
-                else:
-                    do[~far] = res
+                    do[~far], go[~far] = _exact(s, po[~far], gradient, self.band)
+                else:  # libigl's AABB tree: ~5x faster than trimesh for the same value
+                    do[~far] = np.clip(exact_signed_distance(s, po[~far])[0], -self.band,
+                                       self.band)
             d[out] = do
             if gradient:
                 g[out] = go
@@ -343,3 +344,198 @@ def _exact(s: Structure, p: np.ndarray, gradient: bool, band: float | None):
     if band is not None:
         g[np.abs(d) >= band] = 0.0
     return d, g
+
+
+# ------------------------------------------------------------------ exact closest approaches
+#: Largest error of a trilinear grid value against the exact distance, in grid spacings: the
+#: distance is 1-Lipschitz, so a convex combination of the 8 corner values is within the
+#: weighted corner distance of the point, at most half the cell diagonal (sqrt(3) / 2).
+GRID_ERROR_SPACINGS = 0.8660254037844386 + 0.05
+#: First batch of exact evaluations per structure (doubles every round).
+_EXACT_BATCH = 256
+
+
+@dataclass(frozen=True, eq=False)
+class Approach:
+    """Closest approach of a set of body points (a whole path) to one structure or role.
+
+    Attributes
+    ----------
+    name : str
+        Structure name (or the role's binding structure for a role entry).
+    role : str
+    gap : float, m
+        Exact mesh distance ``d - r`` at the closest point: the minimum over *every* point
+        given (all other points are proven farther by a lower bound), not a grid value.
+    slack : float, m
+        ``gap - margin`` of that structure.
+    index : int
+        Index of the closest point in the flat point array.
+    body_point : (3,) float, m, anatomy frame
+    surface_point : (3,) float, m, anatomy frame — closest point on the structure's mesh
+        (for a free-space role: on the binding lumen's wall).
+    exact_evaluations : int
+        Points whose exact mesh distance was computed (the rest were pruned by bounds).
+    lower_bound : bool
+        False: ``gap`` is exact. True would mean only a bound is known (not produced here;
+        kept so every consumer handles the flag).
+    """
+
+    name: str
+    role: str
+    gap: float
+    slack: float
+    index: int
+    body_point: np.ndarray
+    surface_point: np.ndarray
+    exact_evaluations: int
+    lower_bound: bool = False
+
+
+def exact_signed_distance(structure: Structure, points: np.ndarray):
+    """Exact safe signed distance (positive on the allowed side) of points to one structure's
+    mesh, with the closest surface points (libigl AABB tree, winding-number sign).
+
+    Parameters
+    ----------
+    structure : Structure
+    points : (n, 3) float, m, anatomy frame
+
+    Returns
+    -------
+    d : (n,) float, m;  closest : (n, 3) float, m
+    """
+    import igl
+
+    p = np.ascontiguousarray(_points(points))
+    if not len(p):
+        return np.zeros(0), np.zeros((0, 3))
+    v = np.ascontiguousarray(structure.vertices, dtype=float)
+    f = np.ascontiguousarray(structure.faces, dtype=np.int64)
+    s, _, c, _ = igl.signed_distance(p, v, f, igl.SIGNED_DISTANCE_TYPE_WINDING_NUMBER)
+    sign = -1.0 if structure.positive_inside else 1.0
+    return sign * np.asarray(s, float), np.asarray(c, float)
+
+
+def _lower_bounds(field: ClearanceField, s: Structure, p: np.ndarray,
+                  grid_d: np.ndarray | None) -> np.ndarray:
+    """Lower bound of the exact safe distance of each point to ``s`` (m)."""
+    d = field.distance(s.name, p) if grid_d is None else grid_d
+    lb = d - GRID_ERROR_SPACINGS * field.spacing
+    # saturated on the forbidden side (deep inside a solid, far outside a lumen): no bound
+    lb = np.where(d <= -field.band + 1e-12, -np.inf, lb)
+    if not s.positive_inside:  # outside its bounding box, a solid is no nearer than the box
+        lo, hi = s.bounds
+        box = np.linalg.norm(p - np.clip(p, lo, hi), axis=1)
+        lb = np.where(box > 0.0, np.maximum(lb, box), lb)
+    return lb
+
+
+def _branch_and_bound(lb: np.ndarray, exact) -> tuple[float, int, int]:
+    """Minimum of ``exact(idx)`` over all points, evaluating in increasing order of the lower
+    bound ``lb`` until the next bound exceeds the best value. Returns (min, index, evals)."""
+    order = np.argsort(lb, kind="stable")
+    best, best_i, done, batch = np.inf, -1, 0, _EXACT_BATCH
+    while done < len(order) and lb[order[done]] < best:
+        idx = order[done:done + batch]
+        vals = exact(idx)
+        j = int(np.argmin(vals))
+        if vals[j] < best:
+            best, best_i = float(vals[j]), int(idx[j])
+        done += len(idx)
+        batch *= 2
+    return best, best_i, done
+
+
+def structure_approaches(field: ClearanceField, points: np.ndarray, radii: np.ndarray,
+                         grid_distances: dict | None = None, roles=("wall", "critical"),
+                         names=None) -> dict[str, Approach]:
+    """Exact closest approach of a body path to every solid structure of ``roles``.
+
+    The grid (plus a bound on its error) and the structure's bounding box give a lower bound
+    of each point's distance; exact mesh distances are computed in increasing order of that
+    bound until no remaining point can be closer. The result is the exact minimum over all
+    points, whether or not the grid saturates there (the 5 mm band).
+
+    Parameters
+    ----------
+    field : ClearanceField
+    points : (m, 3) float, m, anatomy frame — every body point of every sample.
+    radii : (m,) float, m — body radius at each point.
+    grid_distances : dict name -> (m,) float or None — ``field.distance`` of the points if
+        already computed.
+    roles : iterable of str
+    names : iterable of str or None — only these structures.
+
+    Returns
+    -------
+    dict name -> Approach
+    """
+    p = _points(points)
+    r = np.asarray(radii, float)
+    if r.shape != (len(p),):
+        raise InputError(f"radii must have shape ({len(p)},), got {r.shape}")
+    out = {}
+    if not len(p):
+        return out
+    for role in roles:
+        for s in field.scenario.with_role(role):
+            if s.positive_inside or (names is not None and s.name not in names):
+                continue
+            gd = None if grid_distances is None else grid_distances.get(s.name)
+            lb = _lower_bounds(field, s, p, gd) - r
+            cache: dict = {}
+
+            def exact(idx, s=s, cache=cache):
+                d, c = exact_signed_distance(s, p[idx])
+                for i, ci in zip(idx, c, strict=True):
+                    cache[int(i)] = ci
+                return d - r[idx]
+
+            gap, i, n = _branch_and_bound(lb, exact)
+            out[s.name] = Approach(s.name, role, gap, gap - s.margin, i, p[i].copy(),
+                                   cache[i], n)
+    return out
+
+
+def free_space_approach(field: ClearanceField, points: np.ndarray, radii: np.ndarray,
+                        grid_distances: dict | None = None) -> Approach | None:
+    """Exact smallest free-space slack of a body path: per point the best lumen
+    (``max_l d_l - r - margin_l``, as :meth:`ClearanceField.point_clearance`), minimum over
+    the points by the same bound-and-prune as :func:`structure_approaches`. ``gap`` is that
+    point's ``d - r`` to its binding lumen. None without free-space structures."""
+    p = _points(points)
+    r = np.asarray(radii, float)
+    lumens = field.scenario.with_role("free_space")
+    if not lumens or not len(p):
+        return None
+    lbs = []
+    for s in lumens:
+        gd = None if grid_distances is None else grid_distances.get(s.name)
+        lbs.append(_lower_bounds(field, s, p, gd) - s.margin)
+    lb = np.max(lbs, axis=0) - r
+    info: dict = {}
+
+    def exact(idx):
+        ds, cs = zip(*(exact_signed_distance(s, p[idx]) for s in lumens), strict=True)
+        sl = np.stack(ds) - np.array([s.margin for s in lumens])[:, None]
+        pick = np.argmax(sl, 0)
+        cols = np.arange(len(idx))
+        for j, i in enumerate(idx):
+            info[int(i)] = (int(pick[j]), cs[pick[j]][j], ds[pick[j]][j])
+        return sl[pick, cols] - r[idx]
+
+    slack, i, n = _branch_and_bound(lb, exact)
+    k, c, d = info[i]
+    return Approach(lumens[k].name, "free_space", float(d - r[i]), slack, i, p[i].copy(), c, n)
+
+
+def role_minima(approaches: dict[str, Approach], free: Approach | None) -> dict[str, Approach]:
+    """Per role, the structure approach with the smallest gap (free space: ``free``)."""
+    out: dict = {}
+    if free is not None:
+        out["free_space"] = free
+    for a in approaches.values():
+        if a.role not in out or a.gap < out[a.role].gap:
+            out[a.role] = a
+    return out

@@ -77,6 +77,14 @@ def plan_from_args(args, progress=None):
     return plan(problem, args.planner, args.seed, args.time_limit, progress=progress), problem
 
 
+def format_call(c: dict) -> str:
+    """'carotid_right 4.210 mm at s = 38.0 mm, t = 6.20 s' from a summary's clearance entry
+    (s along the body from the base of the flexible section; '> x' for a lower bound)."""
+    where = "on the shaft, " if c["s_mm"] < 0 else ""
+    return (f"{c['structure']} {'> ' if c['clearance_lower_bound'] else ''}"
+            f"{c['clearance_mm']:.3f} mm at {where}s = {c['s_mm']:.1f} mm, t = {c['t_s']:.2f} s")
+
+
 def print_summary(result, out=None) -> None:
     from planners.pipeline import summary
 
@@ -91,9 +99,16 @@ def print_summary(result, out=None) -> None:
     if s["success"]:
         print(f"  tip path length {s['path_length_tip_mm']:.2f} mm; {s['waypoints']} waypoints, "
               f"{s['samples']} samples, duration {s['duration_s']:.1f} s", file=out)
-        roles = ", ".join(f"{k} {v:.3f} mm" for k, v in s["min_clearance_mm"].items())
-        print(f"  min clearance per role: {roles}; min margin slack {s['min_slack_mm']:.3f} mm",
-              file=out)
+        bound = s["min_clearance_lower_bound"]
+        roles = ", ".join(f"{k} {'> ' if bound.get(k) else ''}{v:.3f} mm"
+                          for k, v in s["min_clearance_mm"].items())
+        print(f"  min clearance per role (exact mesh distance): {roles}; min margin slack "
+              f"{s['min_slack_mm']:.3f} mm", file=out)
+        crit = [c for c in s["clearance"]["structures"].values() if c["role"] == "critical"]
+        if crit:
+            print("  closest approach per critical structure:", file=out)
+            for c in sorted(crit, key=lambda c: c["clearance_mm"]):
+                print(f"    {format_call(c)}", file=out)
         print(f"  follow-the-leader deviation {s['follow_leader_deviation_mm']:.3f} mm; goal "
               f"error {s['goal_error_mm']:.4f} mm; verified {s['verified']}", file=out)
 
