@@ -382,7 +382,11 @@ def export_csv(log: Log, out_dir: str | Path) -> list[Path]:
 
 
 def plot_traces(log: Log, out_dir: str | Path) -> list[Path]:
-    """PNG traces: positions (mm) and tensions (N) against rig time, events marked."""
+    """PNG traces against rig time, events marked: linear axes (mm), angular axes
+    (``base_roll``, ``*_rotation``: degrees, their own axes) and tensions (mN when every
+    tension stays below 1 N, else N)."""
+    import math
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -393,16 +397,31 @@ def plot_traces(log: Log, out_dir: str | Path) -> list[Path]:
     if not log.frames:
         return []
     t = [f["t"] for f in log.frames]
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
-    for i, a in enumerate(log.frames[0]["axes"]):
-        ax1.plot(t, [f["positions"][i] * 1e3 for f in log.frames], label=a)
+    names = list(log.frames[0]["axes"])
+    angular = [i for i, a in enumerate(names) if a == "base_roll" or a.endswith("_rotation")]
+    linear = [i for i in range(len(names)) if i not in angular]
+    fig, axs = plt.subplots(3 if angular else 2, 1, sharex=True,
+                            figsize=(9, 8 if angular else 6))
+    ax1, ax2 = axs[0], axs[-1]
+    for i in linear:
+        ax1.plot(t, [f["positions"][i] * 1e3 for f in log.frames], label=names[i])
+    if angular:
+        for i in angular:
+            axs[1].plot(t, [math.degrees(f["positions"][i]) for f in log.frames],
+                        label=names[i])
+        axs[1].set_ylabel("angle (deg)")
+        axs[1].legend(fontsize=8)
+    tens = [[f["tensions"][k] for f in log.frames]
+            for k in range(len(log.frames[0]["sensor_axes"]))]
+    small = all(abs(x) < 1.0 for row in tens for x in row)
+    scale, unit = (1e3, "mN") if small else (1.0, "N")
     for k, a in enumerate(log.frames[0]["sensor_axes"]):
-        ax2.plot(t, [f["tensions"][k] for f in log.frames], label=a)
+        ax2.plot(t, [x * scale for x in tens[k]], label=a)
     for e in log.events:
-        for ax in (ax1, ax2):
+        for ax in axs:
             ax.axvline(e["t"], color="red", alpha=0.3, lw=0.8)
     ax1.set_ylabel("position (mm)")
-    ax2.set_ylabel("tension (N)")
+    ax2.set_ylabel(f"tension ({unit})")
     ax2.set_xlabel("rig time (s)")
     ax1.legend(fontsize=8)
     ax2.legend(fontsize=8)

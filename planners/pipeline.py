@@ -8,12 +8,19 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from planners.plan_file import BASE_AXES, Plan, PlanStats, Trajectory
-from planners.planner import DEFAULT_PLANNER, DEFAULT_TIME_LIMIT, PathResult, plan_path
+from planners.planner import (
+    DEFAULT_PLANNER,
+    DEFAULT_TIME_LIMIT,
+    PathResult,
+    _check_u_motion,
+    plan_path,
+)
 from planners.postprocess import dense_samples, ftl_deviation, verify
 from planners.problem import PlanningProblem
 from planners.timing import axis_limits, axis_positions, time_parameterize
@@ -33,6 +40,8 @@ class PlanResult:
         (flexible part and shaft) to every wall and critical structure;
     role_clearance : dict role -> ClosestCall — exact minimum per role (free space: the
         smallest margin slack to the union of the lumens). Empty on failure.
+    verification : planners.postprocess.Verification or None — the dense samples' geometry
+        and clearance series (for reports).
     """
 
     success: bool
@@ -45,6 +54,7 @@ class PlanResult:
     total_time: float
     clearance: dict = field(default_factory=dict)
     role_clearance: dict = field(default_factory=dict)
+    verification: object = None
 
 
 @dataclass(frozen=True)
@@ -82,6 +92,92 @@ def closest_calls(ver, t: np.ndarray) -> tuple[dict, dict]:
             {r: call(a) for r, a in ver.roles.items()})
 
 
+def actuator_effort(problem: PlanningProblem, q: np.ndarray, q0: np.ndarray) -> np.ndarray:
+    """Actuator effort of moving from ``q0`` (5,) to each of ``q`` (k, 5): the sum over the
+    coordinates of the travel as a fraction of its range (a half-turn of roll costs as much
+    as half the insertion stroke, whatever it does to the body)."""
+    sp = problem.space
+    span = np.maximum(np.asarray(sp.hi) - np.asarray(sp.lo), 1e-12)
+    return np.sum(np.abs(np.atleast_2d(q) - q0) / span, axis=1)
+
+
+_LOW_EFFORT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def low_effort_goals(problem: PlanningProblem) -> np.ndarray:
+    """Goal candidates (k, 5) with little actuation: the IK re-solved with the base roll held
+    at 0 and at the roll that puts the outer robot's bending plane through the target, added
+    to the problem's IK goals; only valid ones within the goal tolerance are kept (cached per
+    problem: the IK runs once, like the problem's own goals)."""
+    from tacter_ctrl.ik import IKOptions, IKProblem, IKSolver
+
+    hit = _LOW_EFFORT.get(problem)
+    if hit is not None:
+        return hit
+    sp, ck = problem.space, problem.checker
+    T0 = problem.scenario.entry.base_pose(0.0, 0.0)
+    p_b = np.linalg.inv(T0) @ np.append(problem.target_point, 1.0)
+    rolls = [0.0, math.atan2(p_b[1], p_b[0])]
+    solver = IKSolver(problem.model, IKOptions(tol=min(problem.goal_tolerance, 1e-5)))
+    cands = []
+    for roll in rolls:
+        if not (sp.lo[1] <= roll <= sp.hi[1]):
+            continue
+        ik = IKProblem.in_anatomy(problem.target_point, T0,
+                                  free=("tensions", "translations", "base_insertion",
+                                        "base_roll"),
+                                  bounds={"base_insertion": (sp.lo[0], sp.hi[0]),
+                                          "base_roll": (roll, roll)})
+        r = solver.solve(ik)
+        if not r.success:
+            continue
+        c = r.coordinates
+        cands.append([c["base_insertion"], c["base_roll"], c["tension:outer"],
+                      c["tension:inner_left/inner_right"], c["translation:inner"]])
+    Q = np.clip(np.array(cands), sp.lo, sp.hi) if cands else np.zeros((0, 5))
+    if len(Q):
+        slack, tip, _, _ = ck.evaluate(Q)
+        ok = (slack >= ck.inflate) & (np.linalg.norm(tip - problem.target_point, axis=1)
+                                      <= problem.goal_tolerance)
+        Q = Q[ok]
+    _LOW_EFFORT[problem] = Q
+    return Q
+
+
+def direct_path(problem: PlanningProblem, seed: int = 1, tries: int = 4) -> PathResult | None:
+    """The obvious motion to one of the lowest-effort goals (:func:`low_effort_goals` and the
+    IK goals, by :func:`actuator_effort`): the phased maneuver (:func:`phased_path`) or else
+    the straight actuator motion, when clear (every segment checked like a planner edge).
+    None when no such motion is clear (then search)."""
+    ck, sp = problem.checker, problem.space
+    G = np.concatenate([low_effort_goals(problem), problem.goals.q])
+    s0, m0 = ck.state_checks, ck.motion_checks
+    t0 = time.perf_counter()
+    order = np.argsort(actuator_effort(problem, G, problem.start), kind="stable")
+    for i in order[:tries]:
+        for path in (phased_path(problem.start, G[i]), np.stack([problem.start, G[i]])):
+            U = sp.to_u(path)
+            if all(_check_u_motion(sp, ck, a, b) for a, b in zip(U[:-1], U[1:], strict=True)):
+                dt = time.perf_counter() - t0
+                return PathResult(True, "solved", "RRTConnect", seed, path, path, dt, 0.0,
+                                  math.nan, ck.state_checks - s0, ck.motion_checks - m0)
+    return None
+
+
+def phased_path(q0: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """The paper's maneuver as waypoints (k, 5) from ``q0`` to ``goal``: (1) insert the base,
+    roll it and bend the outer robot (angle of attack), the inner robot retracted and
+    straight; (2) advance the inner robot along its straight line (follow-the-leader);
+    (3) bend the inner robot. Phases that move nothing are dropped."""
+    a = np.array([goal[0], goal[1], goal[2], q0[3], q0[4]])
+    b = np.array([goal[0], goal[1], goal[2], q0[3], goal[4]])
+    out = [np.asarray(q0, float)]
+    for w in (a, b, np.asarray(goal, float)):
+        if np.any(np.abs(w - out[-1]) > 1e-12):
+            out.append(w)
+    return np.array(out)
+
+
 def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1,
          time_limit: float = DEFAULT_TIME_LIMIT, progress=None) -> PlanResult:
     """Plan, post-process and package a plan for ``problem`` (never raises for an unreachable
@@ -101,8 +197,15 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
         reason = f"{problem.goals.reason} (scenario: {problem.target_note})"
     else:
         reason = problem.goals.reason
-    say(f"planning with {planner} (seed {seed}, time limit {time_limit:g} s)")
-    res = plan_path(problem, planner, seed, time_limit)
+    res = None
+    if planner == "RRTConnect" and not problem.goals.empty:
+        res = direct_path(problem, seed)
+        if res is not None:
+            say(f"direct motion to the lowest-effort goal is clear "
+                f"({res.planning_time:.3f} s); no search needed")
+    if res is None:
+        say(f"planning with {planner} (seed {seed}, time limit {time_limit:g} s)")
+        res = plan_path(problem, planner, seed, time_limit)
     if not res.success:
         if not problem.goals.empty:
             reason = res.reason
@@ -155,7 +258,7 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
     p = Plan(**base, success=ok, stats=stats, trajectory=traj, reason=None if ok else reason)
     calls, role_calls = closest_calls(ver, t)
     return PlanResult(ok, reason, p, res, problem.build_time, res.planning_time, t_post, total,
-                      calls, role_calls)
+                      calls, role_calls, ver)
 
 
 def _call_dict(c: ClosestCall) -> dict:
@@ -171,6 +274,48 @@ def format_clearance(gap: float, lower_bound: bool) -> str:
     return f"{'> ' if lower_bound else ''}{gap * 1e3:.3f}"
 
 
+#: Smallest change of a coordinate that a phase description mentions (SI: m, rad, N, N, m).
+_PHASE_MIN = np.array([0.5e-3, math.radians(2.0), 0.05, 0.05, 0.5e-3])
+
+
+def describe_phases(Q: np.ndarray, ftl_limit: float = 1e-3) -> list[str]:
+    """What each segment between waypoints Q (k, 5) does, in words (a person's view of the
+    plan: insertion, roll, outer bend, inner translation, inner bend)."""
+    out = []
+    for a, b in zip(Q[:-1], Q[1:], strict=True):
+        d = b - a
+        parts = []
+        if abs(d[0]) >= _PHASE_MIN[0]:
+            parts.append(f"{'insert' if d[0] > 0 else 'retract'} the base "
+                         f"{abs(d[0]) * 1e3:.1f} mm")
+        if abs(d[1]) >= _PHASE_MIN[1]:
+            parts.append(f"roll the base {math.degrees(d[1]):+.0f} deg (sets the bending "
+                         "plane)")
+        if abs(d[2]) >= _PHASE_MIN[2]:
+            parts.append(f"{'bend' if d[2] > 0 else 'relax'} the outer robot (outer tendon "
+                         f"{a[2]:.2f} -> {b[2]:.2f} N: angle of attack)")
+        if abs(d[4]) >= _PHASE_MIN[4]:
+            parts.append(f"{'advance' if d[4] > 0 else 'withdraw'} the inner robot "
+                         f"{abs(d[4]) * 1e3:.1f} mm out of the outer robot")
+        if abs(d[3]) >= _PHASE_MIN[3]:
+            side = "left" if b[3] >= 0 else "right"
+            parts.append(f"bend the inner robot ({side} tendon {abs(a[3]):.2f} -> "
+                         f"{abs(b[3]):.2f} N)")
+        if parts:
+            out.append(", ".join(parts))
+    return out or ["no motion"]
+
+
+def actuator_travel(q: np.ndarray) -> dict:
+    """Total travel of each coordinate along samples q (k, 5), file units."""
+    d = np.abs(np.diff(np.asarray(q, float), axis=0)).sum(axis=0)
+    return {"base_insertion_mm": round(float(d[0]) * 1e3, 3),
+            "base_roll_deg": round(math.degrees(float(d[1])), 2),
+            "outer_tension_n": round(float(d[2]), 4),
+            "inner_tension_n": round(float(d[3]), 4),
+            "inner_translation_mm": round(float(d[4]) * 1e3, 3)}
+
+
 def summary(result: PlanResult) -> dict:
     """JSON-ready summary (mm, s) of a plan result (the CLI's ``--json``).
 
@@ -178,6 +323,8 @@ def summary(result: PlanResult) -> dict:
     (True only where the value is a bound, not an exact mesh distance); ``clearance`` per
     role and per wall / critical structure with where (``s_mm`` along the body from the base
     of the flexible section, negative on the shaft) and when (``t_s``) it occurs.
+    Motion: ``path_length_actuator`` (the planner's configuration-space length, OMPL units of
+    about a mm of body motion), ``actuator_travel`` per coordinate, ``phases`` in words.
     """
     s = result.plan.stats
 
@@ -199,6 +346,11 @@ def summary(result: PlanResult) -> dict:
                           "structures": {k: _call_dict(c)
                                          for k, c in result.clearance.items()}},
             "min_slack_mm": mm(s.min_slack),
+            "path_length_actuator": round(s.path_length_q, 3),
+            "actuator_travel": (None if result.plan.trajectory is None
+                                else actuator_travel(result.plan.trajectory.q)),
+            "phases": (None if result.path is None or not result.success
+                       else describe_phases(result.path.path)),
             "follow_leader_deviation_mm": mm(s.follow_leader_deviation),
             "goal_error_mm": mm(s.goal_error), "duration_s": round(s.duration, 3),
             "waypoints": s.waypoints, "validity_checks": s.validity_checks,

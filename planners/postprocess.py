@@ -34,11 +34,12 @@ class Verification:
     (grid, >= 0: clear);  gap : dict role -> (k,) m, min surface gap d - r per role (grid:
     values saturate near the 5 mm band);  structure_gap : dict name -> (k,) m, the same per
     wall / critical structure;  saturated : dict name -> (k,) bool, the sample's grid gap is
-    only a lower bound (beyond the band);  approaches : dict name -> Approach, the *exact*
-    closest approach of the whole path to each wall / critical structure;  roles : dict role
-    -> Approach, exact per-role minimum (free space: smallest slack);  points, radii, owner,
-    arc : flat body points (m, 3), their radii (m,), sample index (m,) and arc length along
-    the body from the base of the flexible section (m,, m; negative on the shaft);  ok : bool
+    only a lower bound (>= band - largest radius: it may be the grid's saturation);
+    approaches : dict name -> Approach, the *exact* closest approach of the whole path to
+    each wall / critical structure;  roles : dict role -> Approach, exact per-role minimum
+    (free space: smallest slack);  points, radii, owner, arc : flat body points (m, 3), their
+    radii (m,), sample index (m,) and arc length along the body from the base of the flexible
+    section (m,, m; negative on the shaft);  ok : bool
     (every exact slack >= 0 and strokes within range).
     """
 
@@ -146,9 +147,8 @@ def verify(problem, Q: np.ndarray) -> Verification:
             gs = np.full(k, np.inf)
             np.minimum.at(gs, owner, gaps[j])
             s_gap[s.name] = gs
-            far = np.ones(k, bool)
-            np.logical_and.at(far, owner, grid_d[s.name] >= fld.band - 1e-9)
-            sat[s.name] = far
+            # a sample's grid gap this large may be the band's saturation, not a distance
+            sat[s.name] = gs >= fld.band - float(R.max()) - 1e-9
     approaches = structure_approaches(fld, P, R, grid_d)
     exact_roles = role_minima(approaches, free_space_approach(fld, P, R, grid_d))
     over = np.any(strokes > fk.max_stroke[None, :] + 1e-9, axis=1)

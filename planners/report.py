@@ -1,10 +1,21 @@
-"""Report folder of a plan (and its execution): plan.json, PNG plots, a GLB 3D view.
+"""Report folder of a plan (and its execution).
 
 ``write_report(folder, result, problem, execution=None) -> dict`` of written paths:
-``plan.json``, ``tip_path.png`` (tip path over the anatomy: sagittal and axial views of the
-structures), ``clearance.png`` (margin slack and per-role gap over time), ``actuators.png``
-(axis positions and tensions over time), ``scene.glb`` (anatomy meshes and the robot body at
-several instants along the path) and ``report.json`` (the numbers, mm).
+
+* ``plan.json`` — the plan file;
+* ``report.html`` — one interactive 3D view, offline (plotly, JavaScript embedded): anatomy
+  by role colour, the robot body at key times and animated along the run (play / slider),
+  planned and executed tip paths, the target, the closest approach to every critical
+  structure with its exact distance; axes in mm with the anatomical directions;
+* ``tip_path.png`` — the tip path over *filled* anatomy slices (sagittal and axial through
+  the path), the robot body at a few times, closest approaches;
+* ``clearance.png`` — surface clearance over time per role and per critical structure, the
+  margins drawn, the exact closest approaches marked;
+* ``actuators.png`` — tendon strokes (um when small) and tensions (mN when small), base
+  insertion and inner translation (mm), base roll (degrees, its own axes);
+* ``scene.glb`` — anatomy and robot bodies for 3D tools;
+* ``report.json`` — the numbers (mm, s), including the exact clearances and the time it took
+  to write the report.
 """
 
 from __future__ import annotations
@@ -12,14 +23,26 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
 
 from planners.plan_file import save_plan
+from tacter_ctrl.anatomy.palette import (
+    EXECUTED_TIP,
+    MARGIN,
+    PLANNED_TIP,
+    ROBOT,
+    TARGET,
+    hex_rgb,
+    role_color,
+)
 
-_ROLE_COLORS = {"free_space": "#9ecae1", "wall": "#b08a5a", "critical": "#e34a33",
-                "target_region": "#31a354"}
+#: Robot bodies drawn at key times (static pictures and 3D view).
+SNAPSHOTS = 5
+#: Animation frames of the 3D view.
+FRAMES = 40
 
 
 def _atomic_bytes(path: Path, data: bytes) -> None:
@@ -36,7 +59,11 @@ def _savefig(fig, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def write_report(folder, result, problem, execution=None, snapshots: int = 6) -> dict:
+def _snapshot_indices(n: int, k: int = SNAPSHOTS) -> np.ndarray:
+    return np.unique(np.linspace(0, n - 1, max(2, k)).round().astype(int))
+
+
+def write_report(folder, result, problem, execution=None, snapshots: int = SNAPSHOTS) -> dict:
     """Write the report folder; returns {kind: path}.
 
     Parameters
@@ -45,115 +72,360 @@ def write_report(folder, result, problem, execution=None, snapshots: int = 6) ->
     result : planners.pipeline.PlanResult (successful)
     problem : PlanningProblem
     execution : ExecutionResult or None — adds executed tips and the error summary.
-    snapshots : int — robot bodies drawn in the 3D view.
+    snapshots : int — robot bodies drawn at key times.
     """
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from planners.postprocess import verify
 
+    t_start = time.perf_counter()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     out = {"plan": str(save_plan(result.plan, folder / "plan.json"))}
     tr = result.plan.trajectory
-    sc = problem.scenario
-    # -- tip path over the anatomy (two orthogonal views of the structures)
-    fig, axes = plt.subplots(1, 2, figsize=(11, 5))
-    for ax, (i, j, title) in zip(axes, ((1, 2, "sagittal (y-z)"), (1, 0, "axial (y-x)")),
-                                 strict=True):
-        for s in sc.structures:
-            v = s.vertices * 1e3
-            ax.scatter(v[::7, i], v[::7, j], s=0.3, c=_ROLE_COLORS.get(s.role, "#999999"),
-                       alpha=0.25, linewidths=0)
-        if tr is not None:
-            ax.plot(tr.tip[:, i] * 1e3, tr.tip[:, j] * 1e3, "k-", lw=1.5, label="planned tip")
-            ver_nodes = problem.fk.to_anatomy(problem.fk.evaluate(tr.q[[-1]])[2])[0] * 1e3
-            ax.plot(ver_nodes[:, i], ver_nodes[:, j], "-", c="#6a3d9a", lw=2, label="final body")
-        if execution is not None:
-            ta = np.asarray(execution.tip_actual) * 1e3
-            ax.plot(ta[:, i], ta[:, j], "--", c="#ff7f00", lw=1, label="executed tip")
-        tp = problem.target_point * 1e3
-        ax.plot(tp[i], tp[j], "r*", ms=12, label=f"target {problem.target_name}")
-        ax.set_xlabel("xyz"[i] + " (mm)")
-        ax.set_ylabel("xyz"[j] + " (mm)")
-        ax.set_title(title)
-        ax.set_aspect("equal")
-    axes[0].legend(fontsize=7, loc="best")
-    fig.suptitle(f"{sc.name}: tip path to {problem.target_name}")
-    fig.tight_layout()
-    _savefig(fig, folder / "tip_path.png")
-    plt.close(fig)
-    out["tip_path_png"] = str(folder / "tip_path.png")
-    # -- clearance over time
-    fig, ax = plt.subplots(figsize=(8, 4))
-    ax.plot(tr.t, tr.min_clearance * 1e3, "k-", label="min margin slack (all roles)")
-    ax.axhline(0, color="r", lw=0.8)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("mm")
-    ax.set_title("clearance along the plan (exact field, every 0.1 mm of tip motion)")
-    ax.legend()
-    fig.tight_layout()
-    _savefig(fig, folder / "clearance.png")
-    plt.close(fig)
-    out["clearance_png"] = str(folder / "clearance.png")
-    # -- actuator traces
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
-    for j, n in enumerate(tr.tendon_names):
-        axes[0].plot(tr.t, tr.strokes[:, j] * 1e3, label=f"{n} stroke")
-        axes[1].plot(tr.t, tr.tensions[:, j], label=f"{n} tension")
-    axes[0].set_ylabel("stroke (mm)")
-    axes[1].set_ylabel("tension (N)")
-    axes[2].plot(tr.t, tr.column("base_insertion") * 1e3, label="base insertion (mm)")
-    axes[2].plot(tr.t, tr.column("inner_translation") * 1e3, label="inner translation (mm)")
-    axes[2].plot(tr.t, np.degrees(tr.column("base_roll")), label="base roll (deg)")
-    axes[2].set_xlabel("time (s)")
-    for a in axes:
-        a.legend(fontsize=7)
-    fig.tight_layout()
-    _savefig(fig, folder / "actuators.png")
-    plt.close(fig)
-    out["actuators_png"] = str(folder / "actuators.png")
-    # -- 3D view
-    out["scene_glb"] = str(_scene(folder / "scene.glb", tr, problem, snapshots))
-    # -- numbers
+    ver = result.verification
+    if ver is None:  # a plan read from a file: re-verify its samples
+        ver = verify(problem, np.asarray(tr.q))
+    calls = result.clearance
+    if not calls:
+        from planners.pipeline import closest_calls
+
+        calls = closest_calls(ver, tr.t)[0]
+    idx = _snapshot_indices(tr.n, snapshots)
+    timing = {}
+    t0 = time.perf_counter()
+    out["tip_path_png"] = str(_tip_path_png(folder / "tip_path.png", tr, ver, problem, calls,
+                                            execution, idx))
+    out["clearance_png"] = str(_clearance_png(folder / "clearance.png", tr, ver, problem,
+                                              calls))
+    out["actuators_png"] = str(_actuators_png(folder / "actuators.png", tr))
+    timing["png_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out["report_html"] = str(_html(folder / "report.html", tr, ver, problem, calls, execution,
+                                   idx))
+    timing["html_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out["scene_glb"] = str(_scene(folder / "scene.glb", tr, ver, problem, idx))
+    timing["glb_s"] = time.perf_counter() - t0
     from planners.pipeline import summary
 
     rep = {"plan": summary(result)}
     if execution is not None:
         rep["execution"] = execution.summary()
+    timing["total_s"] = time.perf_counter() - t_start
+    rep["report"] = {k: round(v, 4) for k, v in timing.items()}
+    rep["report"]["html_bytes"] = (folder / "report.html").stat().st_size
     _atomic_bytes(folder / "report.json", json.dumps(rep, indent=2, default=str).encode())
     out["report_json"] = str(folder / "report.json")
     return out
 
 
-def _scene(path: Path, tr, problem, snapshots: int) -> Path:
+def _critical_calls(calls: dict) -> list:
+    return sorted((c for c in calls.values() if c.role == "critical"), key=lambda c: c.gap)
+
+
+def _call_text(c) -> str:
+    where = "shaft, " if c.arc < 0 else ""
+    return (f"{c.name} {'> ' if c.lower_bound else ''}{c.gap * 1e3:.2f} mm "
+            f"({where}s = {c.arc * 1e3:.0f} mm, t = {c.t:.1f} s)")
+
+
+# ----------------------------------------------------------------------- tip path picture
+def _tip_path_png(path: Path, tr, ver, problem, calls, execution, idx) -> Path:
+    import matplotlib.pyplot as plt
+
+    from tacter_ctrl.anatomy.views import draw_slice
+
+    sc = problem.scenario
+    body = ver.nodes  # (k, n, 3) m
+    allp = np.concatenate([body.reshape(-1, 3), problem.target_point[None]])
+    lo = np.maximum(allp.min(0) - 12e-3, sc.bounds[0])
+    hi = np.minimum(allp.max(0) + 12e-3, sc.bounds[1])
+    x_mid = float(np.median(tr.tip[:, 0]))
+    z_mid = float(np.median(tr.tip[:, 2]))
+    views = [(0, x_mid, f"sagittal slice x = {x_mid * 1e3:.1f} mm (through the path)"),
+             (2, z_mid, f"axial slice z = {z_mid * 1e3:.1f} mm (through the path)")]
+    if "middle_turbinate" in [s.name for s in sc.structures]:
+        y_mt = float(np.mean(sc.structure("middle_turbinate").bounds[:, 1]))
+        views.append((1, y_mt, f"coronal slice y = {y_mt * 1e3:.1f} mm (middle turbinate)"))
+    fig, axes = plt.subplots(1, len(views), figsize=(6.5 + 4.2 * (len(views) - 1), 6.2),
+                             gridspec_kw={"width_ratios": [1.6] + [1] * (len(views) - 1)})
+    crit = _critical_calls(calls)[:3]
+    for ax, (axis, value, title) in zip(axes, views, strict=True):
+        keep = [a for a in range(3) if a != axis]
+        i, j = draw_slice(ax, sc, axis, value, lo[keep], hi[keep], labels=True)
+        handles = list(ax._tacter_role_handles)
+        for n, k in enumerate(idx):
+            last = n == len(idx) - 1
+            (h,) = ax.plot(body[k, :, i] * 1e3, body[k, :, j] * 1e3, "-", color=ROBOT,
+                           lw=3.2 if last else 2.0, alpha=1.0 if last else 0.35 + 0.1 * n,
+                           solid_capstyle="round", zorder=3)
+            ax.annotate(f"t = {tr.t[k]:.1f} s", (body[k, -1, i] * 1e3, body[k, -1, j] * 1e3),
+                        fontsize=6, color=ROBOT, xytext=(3, -8), textcoords="offset points")
+        h.set_label(f"robot body at {len(idx)} times (projected)")
+        handles.append(h)
+        (h,) = ax.plot(tr.tip[:, i] * 1e3, tr.tip[:, j] * 1e3, "-", color=PLANNED_TIP, lw=1.2,
+                       label="planned tip", zorder=4)
+        handles.append(h)
+        if execution is not None:
+            ta = np.asarray(execution.tip_actual) * 1e3
+            (h,) = ax.plot(ta[:, i], ta[:, j], "--", color=EXECUTED_TIP, lw=1.2,
+                           label="executed tip", zorder=4)
+            handles.append(h)
+        tp = problem.target_point * 1e3
+        (h,) = ax.plot(tp[i], tp[j], "*", color=TARGET, ms=13, mec="k", mew=0.5,
+                       label=f"target {problem.target_name}", zorder=6)
+        handles.append(h)
+        for c in crit:
+            a, b = np.asarray(c.body_point) * 1e3, np.asarray(c.surface_point) * 1e3
+            (h,) = ax.plot([a[i], b[i]], [a[j], b[j]], ":", color=MARGIN, lw=1.2, zorder=5)
+            ax.annotate(f"{c.name} {c.gap * 1e3:.2f} mm", (b[i], b[j]), fontsize=6,
+                        color=MARGIN, xytext=(3, 3), textcoords="offset points")
+        h.set_label("closest approach (3 nearest critical)")
+        handles.append(h)
+        ax.set_title(title, fontsize=10)
+    axes[0].legend(handles=handles, fontsize=7, loc="lower left", framealpha=0.85)
+    fig.suptitle(f"{sc.name}: path to {problem.target_name} (structures filled by role; body "
+                 "and paths projected onto each slice)", fontsize=11)
+    fig.tight_layout()
+    _savefig(fig, path)
+    plt.close(fig)
+    return path
+
+
+# ---------------------------------------------------------------------- clearance picture
+def _clearance_png(path: Path, tr, ver, problem, calls) -> Path:
+    import matplotlib.pyplot as plt
+
+    sc = problem.scenario
+    band = problem.field.band
+    floor = band - float(np.max(problem.fk.radius))  # grid gaps above this may be saturated
+    t = tr.t
+    fig, axes = plt.subplots(2, 1, figsize=(9, 7.5), sharex=True)
+    result_roles = getattr(ver, "roles", {}) or {}
+    ax = axes[0]
+    for role, g in ver.gap.items():
+        a = result_roles.get(role)
+        lab = role.replace("_", " ") + (f": min {a.gap * 1e3:.2f} mm ({a.name}, exact)"
+                                        if a is not None else "")
+        ax.plot(t, np.where(g >= floor - 1e-9, np.nan, g) * 1e3, "-", color=role_color(role),
+                lw=1.6, label=lab)
+        for m in {s.margin for s in sc.with_role(role)}:
+            ax.axhline(m * 1e3, color=role_color(role), ls="--", lw=0.9)
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_ylabel("surface clearance d - r (mm)")
+    ax.set_title("clearance of the whole body per role over time (dashed: each role's margin; "
+                 "free space: to the lumen wall)", fontsize=9)
+    _off_scale(ax, floor, band)
+    ax.legend(fontsize=7, loc="lower left")
+    ax = axes[1]
+    crit = sc.with_role("critical")
+    cmap = plt.get_cmap("tab10")
+    for n, s in enumerate(crit):
+        g = ver.structure_gap.get(s.name)
+        if g is None:
+            continue
+        gg = np.where(g >= floor - 1e-9, np.nan, g) * 1e3
+        c = calls.get(s.name)
+        lab = s.name + (f": min {c.gap * 1e3:.2f} mm at t = {c.t:.1f} s" if c else "")
+        ax.plot(t, gg, "-", color=cmap(n % 10), lw=1.4, label=lab)
+        if c is not None and c.gap < floor:
+            ax.plot(c.t, c.gap * 1e3, "o", color=cmap(n % 10), ms=5)
+    for m in {s.margin for s in crit}:
+        ax.axhline(m * 1e3, color=MARGIN, ls="--", lw=1.0, label=f"critical margin {m * 1e3:g} mm")
+    ax.axhline(0, color="k", lw=0.6)
+    _off_scale(ax, floor, band)
+    ax.set_ylabel("surface clearance d - r (mm)")
+    ax.set_xlabel("time (s)")
+    ax.set_title("clearance to each critical structure over time (legend: exact minimum over "
+                 "the path, where and when)", fontsize=9)
+    ax.legend(fontsize=6.5, loc="lower left", ncol=2)
+    fig.tight_layout()
+    _savefig(fig, path)
+    plt.close(fig)
+    return path
+
+
+def _off_scale(ax, floor: float, band: float) -> None:
+    """Shade the clearances the distance grid cannot resolve (>= band - radius)."""
+    ax.set_ylim(-0.2, floor * 1e3 + 0.6)
+    ax.axhspan(floor * 1e3, floor * 1e3 + 0.6, color="#bbbbbb", alpha=0.35, lw=0)
+    ax.text(0.99, (floor * 1e3 + 0.3), f"off scale: farther than {floor * 1e3:.2f} mm (the "
+            f"distance grid's {band * 1e3:g} mm band); see the exact minima in the legend",
+            transform=ax.get_yaxis_transform(), fontsize=6.5, ha="right", va="center")
+
+
+# ---------------------------------------------------------------------- actuator picture
+def _actuators_png(path: Path, tr) -> Path:
+    import matplotlib.pyplot as plt
+
+    t = tr.t
+    fig, axes = plt.subplots(4, 1, figsize=(9, 9.5), sharex=True)
+    smax = float(np.abs(tr.strokes).max()) if tr.strokes.size else 0.0
+    s_scale, s_unit = (1e6, "\u00b5m") if smax < 0.1e-3 else (1e3, "mm")
+    for j, n in enumerate(tr.tendon_names):
+        axes[0].plot(t, tr.strokes[:, j] * s_scale, label=f"{n}")
+    axes[0].set_ylabel(f"tendon stroke ({s_unit})")
+    tmax = float(np.abs(tr.tensions).max()) if tr.tensions.size else 0.0
+    scale, unit = (1e3, "mN") if tmax < 1.0 else (1.0, "N")
+    for j, n in enumerate(tr.tendon_names):
+        axes[1].plot(t, tr.tensions[:, j] * scale, label=f"{n}")
+    axes[1].set_ylabel(f"tension ({unit})")
+    axes[2].plot(t, tr.column("base_insertion") * 1e3, label="base insertion")
+    axes[2].plot(t, tr.column("inner_translation") * 1e3, label="inner translation")
+    axes[2].set_ylabel("position (mm)")
+    axes[3].plot(t, np.degrees(tr.column("base_roll")), color="#444444", label="base roll")
+    axes[3].set_ylabel("base roll (deg)")
+    axes[3].set_xlabel("time (s)")
+    for a in axes:
+        a.legend(fontsize=7, loc="best")
+        a.grid(alpha=0.3)
+    fig.suptitle("actuators along the plan", fontsize=11)
+    fig.tight_layout()
+    _savefig(fig, path)
+    plt.close(fig)
+    return path
+
+
+# ------------------------------------------------------------------------- 3D HTML view
+def _body_mesh(nodes_mm: np.ndarray, radius_mm: np.ndarray):
+    from tacter_ctrl.anatomy.view3d import tube_mesh
+
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(nodes_mm, axis=0), axis=1) > 1e-6])
+    return tube_mesh(nodes_mm[keep], radius_mm[keep], sections=10)
+
+
+def _shaft(problem, q0: float, back: float = 25e-3) -> np.ndarray:
+    """Shaft centreline (2, 3) mm behind the base at insertion q0 (m)."""
+    e = problem.scenario.entry
+    return np.stack([e.point + (q0 - back) * e.direction, e.point + q0 * e.direction]) * 1e3
+
+
+def _robot_with_shaft(problem, nodes_m, radius_m, insertion):
+    sh = _shaft(problem, insertion)
+    pts = np.concatenate([sh[:1], nodes_m * 1e3])
+    r = np.concatenate([[radius_m[0] * 1e3], radius_m * 1e3])
+    return _body_mesh(pts, r)
+
+
+def _html(path: Path, tr, ver, problem, calls, execution, idx) -> Path:
+    import plotly.graph_objects as go
+
+    from tacter_ctrl.anatomy.view3d import (
+        line_trace,
+        marker_trace,
+        mesh_trace,
+        scene_figure,
+        write_html,
+    )
+
+    sc = problem.scenario
+    radius = np.asarray(problem.fk.radius, float)
+    title = (f"tacter run: {sc.name} to {problem.target_name} — robot at key times, animated "
+             "(press play); exact closest approach per critical structure")
+    fig = scene_figure(sc, title)
+    body = ver.nodes
+    ins = tr.column("base_insertion")
+    for n, k in enumerate(idx[:-1]):
+        v, f = _robot_with_shaft(problem, body[k], radius, ins[k])
+        fig.add_trace(mesh_trace(v, f, ROBOT, "robot at key times", 0.25, legendgroup="keys",
+                                 showlegend=n == 0, hover=f"robot at t = {tr.t[k]:.1f} s"))
+    fig.add_trace(line_trace(tr.tip * 1e3, PLANNED_TIP, "planned tip", width=5))
+    if execution is not None:
+        fig.add_trace(line_trace(np.asarray(execution.tip_actual) * 1e3, EXECUTED_TIP,
+                                 "executed tip", width=5, dash="dash"))
+    fig.add_trace(marker_trace(problem.target_point * 1e3, TARGET,
+                               f"target {problem.target_name}", text=[problem.target_name],
+                               size=7, symbol="diamond"))
+    for n, c in enumerate(_critical_calls(calls)):
+        a, b = np.asarray(c.body_point) * 1e3, np.asarray(c.surface_point) * 1e3
+        fig.add_trace(go.Scatter3d(
+            x=[a[0], b[0]], y=[a[1], b[1]], z=[a[2], b[2]], mode="lines+markers+text",
+            text=["", f"{c.name} {c.gap * 1e3:.2f} mm" if n < 3 else ""],
+            textposition="top center",
+            textfont={"size": 10, "color": MARGIN}, line={"color": MARGIN, "width": 4},
+            marker={"size": 3, "color": MARGIN}, legendgroup="closest",
+            name="closest approach (critical)", showlegend=n == 0,
+            hovertemplate=_call_text(c) + "<extra></extra>"))
+    # animated robot and tips (the last traces: frames update them)
+    k_end = idx[-1]
+    v, f = _robot_with_shaft(problem, body[k_end], radius, ins[k_end])
+    fig.add_trace(mesh_trace(v, f, ROBOT, "robot (animated)", 1.0,
+                             hover="robot"))
+    i_body = len(fig.data) - 1
+    fig.add_trace(marker_trace(tr.tip[k_end] * 1e3, PLANNED_TIP, "planned tip now", size=4))
+    i_tip = len(fig.data) - 1
+    traces = [i_body, i_tip]
+    ta = None
+    if execution is not None:
+        ta = np.asarray(execution.tip_actual) * 1e3
+        fig.add_trace(marker_trace(ta[k_end], EXECUTED_TIP, "executed tip now", size=4))
+        traces.append(len(fig.data) - 1)
+    frames, steps = [], []
+    for k in np.unique(np.linspace(0, tr.n - 1, FRAMES).round().astype(int)):
+        v, f = _robot_with_shaft(problem, body[k], radius, ins[k])
+        data = [mesh_trace(v, f, ROBOT, "robot (animated)", 1.0, hover="robot"),
+                marker_trace(tr.tip[k] * 1e3, PLANNED_TIP, "planned tip now", size=4)]
+        if ta is not None:
+            data.append(marker_trace(ta[k], EXECUTED_TIP, "executed tip now", size=4))
+        name = f"{tr.t[k]:.1f}"
+        frames.append(go.Frame(data=data, traces=traces, name=name))
+        steps.append({"method": "animate", "label": name,
+                      "args": [[name], {"mode": "immediate", "frame": {"duration": 0,
+                                                                         "redraw": True},
+                                        "transition": {"duration": 0}}]})
+    fig.frames = frames
+    fig.update_layout(
+        updatemenus=[{"type": "buttons", "x": 0.02, "y": 0.02, "xanchor": "left",
+                      "yanchor": "bottom", "direction": "left", "buttons": [
+                          {"label": "play", "method": "animate",
+                           "args": [None, {"frame": {"duration": 120, "redraw": True},
+                                           "fromcurrent": True,
+                                           "transition": {"duration": 0}}]},
+                          {"label": "pause", "method": "animate",
+                           "args": [[None], {"mode": "immediate",
+                                             "frame": {"duration": 0, "redraw": False}}]}]}],
+        sliders=[{"active": len(steps) - 1, "x": 0.15, "len": 0.83, "y": 0.02,
+                  "yanchor": "bottom", "currentvalue": {"prefix": "t (s) = "},
+                  "steps": steps}])
+    cam = _path_camera(sc, tr)
+    fig.update_layout(scene_camera=cam)
+    return write_html(fig, path)
+
+
+def _path_camera(sc, tr) -> dict:
+    """Camera from the patient's right, slightly above, looking at the middle of the path."""
+    b = np.asarray(sc.bounds, float)
+    mid, span = 0.5 * (b[0] + b[1]), float(np.max(b[1] - b[0]))
+    c = (np.asarray(tr.tip).mean(axis=0) - mid) / span * 2.0
+    return {"eye": {"x": float(c[0] + 1.7), "y": float(c[1] + 0.5), "z": float(c[2] + 0.6)},
+            "center": {"x": float(c[0]), "y": float(c[1]), "z": float(c[2])},
+            "up": {"x": 0.0, "y": 0.0, "z": 1.0}}
+
+
+# ------------------------------------------------------------------------------ GLB scene
+def _scene(path: Path, tr, ver, problem, idx) -> Path:
     import trimesh
 
     scene = trimesh.Scene()
     for s in problem.scenario.structures:
         m = trimesh.Trimesh(s.vertices * 1e3, s.faces, process=False)
-        rgb = _ROLE_COLORS.get(s.role, "#999999")
-        c = [int(rgb[k:k + 2], 16) for k in (1, 3, 5)]
         alpha = 60 if s.role == "free_space" else 200
-        m.visual.face_colors = [*c, alpha]
+        m.visual.face_colors = [*hex_rgb(role_color(s.role)), alpha]
         scene.add_geometry(m, geom_name=s.name)
-    idx = np.unique(np.linspace(0, tr.n - 1, max(2, snapshots)).round().astype(int))
-    fk = problem.fk
-    _, _, nodes_b = fk.evaluate(tr.q[idx])
-    nodes = fk.to_anatomy(nodes_b) * 1e3
-    for k, pts in zip(idx, nodes, strict=True):
-        for i in range(len(pts) - 1):
-            seg = np.array([pts[i], pts[i + 1]])
-            if np.linalg.norm(seg[1] - seg[0]) < 1e-6:
-                continue
-            cyl = trimesh.creation.cylinder(radius=fk.radius[i] * 1e3, segment=seg, sections=10)
-            cyl.visual.face_colors = [106, 61, 154, 255 if k == idx[-1] else 120]
-            scene.add_geometry(cyl, geom_name=f"robot_{k}_{i}")
+    radius = np.asarray(problem.fk.radius, float)
+    rob = hex_rgb(ROBOT)
+    for k in idx:
+        v, f = _body_mesh(ver.nodes[k] * 1e3, radius * 1e3)
+        m = trimesh.Trimesh(v, f, process=False)
+        m.visual.face_colors = [*rob, 255 if k == idx[-1] else 120]
+        scene.add_geometry(m, geom_name=f"robot_{k}")
     tip = tr.tip[:: max(1, tr.n // 200)] * 1e3
-    for i in range(len(tip) - 1):  # the tip path as a thin tube
-        if np.linalg.norm(tip[i + 1] - tip[i]) > 1e-6:
-            t = trimesh.creation.cylinder(radius=0.2, segment=tip[i:i + 2], sections=6)
-            t.visual.face_colors = [0, 0, 0, 255]
-            scene.add_geometry(t, geom_name=f"tip_path_{i}")
+    if len(tip) >= 2:
+        v, f = _body_mesh(tip, np.full(len(tip), 0.2))
+        m = trimesh.Trimesh(v, f, process=False)
+        m.visual.face_colors = [0, 0, 0, 255]
+        scene.add_geometry(m, geom_name="tip_path")
     _atomic_bytes(path, scene.export(file_type="glb"))
     return path

@@ -46,7 +46,7 @@ def test_demo_end_to_end(tmp_path, capsys):
     text = capsys.readouterr()
     assert "report:" in text.out and str(out) in text.err
     for f in ("plan.json", "tip_path.png", "clearance.png", "actuators.png", "scene.glb",
-              "report.json"):
+              "report.json", "report.html"):
         assert (out / f).stat().st_size > 0, f
     rep = json.loads((out / "report.json").read_text())
     assert rep["plan"]["success"]

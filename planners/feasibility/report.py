@@ -24,6 +24,7 @@ import numpy as np
 
 from planners.feasibility.query import OUTCOMES, QueryResult
 from planners.feasibility.store import ResultStore
+from tacter_ctrl.anatomy.palette import role_color
 
 OUTCOME_COLORS = {"planned": "#2ca25f", "no_plan": "#fdae6b", "unverified": "#e6550d",
                   "blocked": "#de2d26", "unreachable": "#756bb1", "start_collides": "#a50f15",
@@ -63,7 +64,6 @@ def _section(ax, scenario, axis: int, value: float, keep) -> None:
     import trimesh
     from matplotlib.collections import LineCollection
 
-    from tacter_ctrl.anatomy.views import _color
 
     normal = np.zeros(3)
     normal[axis] = 1.0
@@ -74,7 +74,7 @@ def _section(ax, scenario, axis: int, value: float, keep) -> None:
         if len(segs) == 0:
             continue
         ax.add_collection(LineCollection(
-            segs[:, :, keep] * 1e3, colors=[_color(s)], alpha=0.8,
+            segs[:, :, keep] * 1e3, colors=[role_color(s.role)], alpha=0.8,
             linewidths=1.4 if s.role == "critical" else 0.8,
             linestyles="--" if s.role == "free_space" else "-"))
 
@@ -138,7 +138,6 @@ def closest_call_png(scenario, r: QueryResult, path: Path) -> Path | None:
     plt = _plt()
     import trimesh
 
-    from tacter_ctrl.anatomy.views import _color
 
     nodes = np.asarray(c["nodes_mm"], float)
     radius = np.asarray(c["radius_mm"], float)
@@ -157,7 +156,7 @@ def closest_call_png(scenario, r: QueryResult, path: Path) -> Path | None:
     if len(tip_path):
         ax.plot(*tip_path.T, color="#6baed6", lw=1, ls="--", label="tip path")
     ax.scatter(*r.target_point_mm, color="#2ca25f", s=50, marker="*", label="target")
-    ax.scatter(*cp, color="#e34a33", s=30, label="closest point")
+    ax.scatter(*cp, color=role_color("critical"), s=30, label="closest point")
     drawn = 0
     for s in scenario.structures:
         if s.role not in ("critical", "wall"):
@@ -167,11 +166,11 @@ def closest_call_png(scenario, r: QueryResult, path: Path) -> Path | None:
         if d[0] * 1e3 > NEARBY_MM and s.name != c["structure"]:
             continue
         v = m.vertices * 1e3
-        ax.plot_trisurf(v[:, 0], v[:, 1], v[:, 2], triangles=m.faces, color=_color(s),
+        ax.plot_trisurf(v[:, 0], v[:, 1], v[:, 2], triangles=m.faces, color=role_color(s.role),
                         alpha=0.25 if s.role == "critical" else 0.12, linewidth=0)
         if s.name == c["structure"]:
             seg = np.array([cp, q[0] * 1e3])
-            ax.plot(*seg.T, color="#e34a33", lw=1.5)
+            ax.plot(*seg.T, color=role_color("critical"), lw=1.5)
             ax.text(*(q[0] * 1e3), f" {s.name}", fontsize=8, color="#a50f15")
         drawn += 1
     lo = np.minimum(nodes.min(0), cp - NEARBY_MM)

@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tacter_ctrl.anatomy.palette import ROLE_COLORS
+
 #: Robot reach beyond the base, mm: outer flexible 30 + inner translation 30 (assumed lengths,
 #: DESIGN.md). The tip is never farther than insertion_max + REACH_BEYOND_BASE_MM from entry.
 REACH_BEYOND_BASE_MM = 60.0
@@ -253,8 +255,7 @@ def _robot_relpath(folder: Path) -> str:
     return Path(os.path.relpath(robot.resolve(), folder.resolve())).as_posix()
 
 
-_COLORS = {"free_space": "#9ecae1", "wall": "#d9b38c", "critical": "#e34a33",
-           "target_region": "#31a354"}
+_COLORS = ROLE_COLORS
 
 
 def write_phantom(out_dir: str | Path, variant: str = "typical", seed: int = 0,

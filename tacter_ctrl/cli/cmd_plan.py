@@ -109,6 +109,14 @@ def print_summary(result, out=None) -> None:
             print("  closest approach per critical structure:", file=out)
             for c in sorted(crit, key=lambda c: c["clearance_mm"]):
                 print(f"    {format_call(c)}", file=out)
+        tv = s["actuator_travel"]
+        print(f"  actuator travel: insertion {tv['base_insertion_mm']:.1f} mm, roll "
+              f"{tv['base_roll_deg']:.0f} deg, outer tension {tv['outer_tension_n']:.2f} N, "
+              f"inner tension {tv['inner_tension_n']:.2f} N, inner translation "
+              f"{tv['inner_translation_mm']:.1f} mm; path length in actuator space "
+              f"{s['path_length_actuator']:.1f}", file=out)
+        for i, ph in enumerate(s["phases"] or [], 1):
+            print(f"  phase {i}: {ph}", file=out)
         print(f"  follow-the-leader deviation {s['follow_leader_deviation_mm']:.3f} mm; goal "
               f"error {s['goal_error_mm']:.4f} mm; verified {s['verified']}", file=out)
 

@@ -14,8 +14,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("run", help="plan to a target and execute it (report folder)",
                        description="Plan (as 'tacter plan'), execute on the simulated rig, and "
-                       "write a report folder: plan.json, PNG plots (tip path over the anatomy, "
-                       "clearance over time, actuator traces), scene.glb and report.json.")
+                       "write a report folder: report.html (interactive 3D view, works "
+                       "offline), plan.json, PNG plots (tip path over filled anatomy slices, "
+                       "clearance per role and critical structure over time, actuator traces), "
+                       "scene.glb and report.json.")
     p.add_argument("--scenario", required=True, help="scenario file or shipped scenario name")
     p.add_argument("--target", required=True, help="target NAME or X,Y,Z (mm, anatomy frame)")
     p.add_argument("-o", "--output", default=None, metavar="DIR",
