@@ -96,10 +96,12 @@ def _check_plan(problem, result):
     for name, c in s["clearance"]["structures"].items():
         st = sc.structure(name)
         rep = c["clearance_mm"] * 1e-3
-        # exact at the reported point (its radius: the body's at that point)
+        # exact at the reported point (its radius: the body's there; where two tubes' nodes
+        # coincide, at the outer tip, the larger radius)
         bp = np.asarray(c["body_point_mm"]) * 1e-3
-        i = int(np.argmin(np.linalg.norm(P - bp, axis=1)))
-        at = point_mesh_distance(bp[None], st.vertices, st.faces)[0] - R[i]
+        dist = np.linalg.norm(P - bp, axis=1)
+        r_at = float(R[dist <= dist.min() + 2e-6].max())
+        at = point_mesh_distance(bp[None], st.vertices, st.faces)[0] - r_at
         if c["clearance_lower_bound"]:
             assert rep <= at + REPORTED_CLEARANCE, name
         else:

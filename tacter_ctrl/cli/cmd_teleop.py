@@ -158,6 +158,7 @@ def _headless(session, duration) -> None:
             print(f"t {st.t:6.2f} s tip {np.round(st.tip * 1e3, 2).tolist()} mm "
                   f"err {st.error * 1e3:.2f} mm slack "
                   f"{c * 1e3 if math.isfinite(c) else float('nan'):.2f} mm critical "
+                  f"{'> ' if 'band' in st.critical_structure else ''}"
                   f"{k * 1e3 if math.isfinite(k) else float('nan'):.2f} mm "
                   f"{'HOLD' if st.holding else 'move'} {st.reason}", flush=True)
 
