@@ -14,7 +14,7 @@ import re
 
 import numpy as np
 import pytest
-from anatomy_fixtures import box_mesh, sdf_cache, write_scene  # noqa: F401
+from anatomy_fixtures import box_mesh, write_scene
 from oracles import point_mesh_distance
 from tolerances_anatomy import EXACT_DISTANCE, REPORTED_CLEARANCE
 
@@ -46,7 +46,7 @@ def _planted(tmp_path, cache):
     return sc, field, pts
 
 
-def test_planted_structure_8mm_from_the_path_is_reported_exactly(tmp_path, sdf_cache):  # noqa: F811
+def test_planted_structure_8mm_from_the_path_is_reported_exactly(tmp_path, sdf_cache):
     sc, field, pts = _planted(tmp_path, sdf_cache)
     r = np.full(len(pts), R_BODY)
     grid = {s.name: field.distance(s.name, pts) for s in sc.structures}
