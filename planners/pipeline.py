@@ -8,12 +8,19 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+import weakref
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from planners.plan_file import BASE_AXES, Plan, PlanStats, Trajectory
-from planners.planner import DEFAULT_PLANNER, DEFAULT_TIME_LIMIT, PathResult, plan_path
+from planners.planner import (
+    DEFAULT_PLANNER,
+    DEFAULT_TIME_LIMIT,
+    PathResult,
+    _check_u_motion,
+    plan_path,
+)
 from planners.postprocess import dense_samples, ftl_deviation, verify
 from planners.problem import PlanningProblem
 from planners.timing import axis_limits, axis_positions, time_parameterize
@@ -29,6 +36,12 @@ class PlanResult:
         failure) so it can be saved and reported.
     path : PathResult or None — the OMPL query.
     goal_time, planning_time, postprocess_time, total_time : float, s
+    clearance : dict name -> ClosestCall — exact closest approach of the whole planned body
+        (flexible part and shaft) to every wall and critical structure;
+    role_clearance : dict role -> ClosestCall — exact minimum per role (free space: the
+        smallest margin slack to the union of the lumens). Empty on failure.
+    verification : planners.postprocess.Verification or None — the dense samples' geometry
+        and clearance series (for reports).
     """
 
     success: bool
@@ -39,6 +52,130 @@ class PlanResult:
     planning_time: float
     postprocess_time: float
     total_time: float
+    clearance: dict = field(default_factory=dict)
+    role_clearance: dict = field(default_factory=dict)
+    verification: object = None
+
+
+@dataclass(frozen=True)
+class ClosestCall:
+    """Where and how close the planned body comes to a structure (SI).
+
+    name, role : str;  gap : m, exact mesh distance d - r (``lower_bound`` False) or a lower
+    bound of it;  slack : m, gap - margin;  sample : int;  t : s, sample time;  arc : m,
+    arc length along the body from the base of the flexible section (negative: on the shaft);
+    body_point, surface_point : (3,) m, anatomy frame;  lower_bound : bool
+    """
+
+    name: str
+    role: str
+    gap: float
+    slack: float
+    sample: int
+    t: float
+    arc: float
+    body_point: tuple
+    surface_point: tuple
+    lower_bound: bool = False
+
+
+def closest_calls(ver, t: np.ndarray) -> tuple[dict, dict]:
+    """(per structure, per role) :class:`ClosestCall` from a verification and sample times."""
+
+    def call(a):
+        k = int(ver.owner[a.index])
+        return ClosestCall(a.name, a.role, float(a.gap), float(a.slack), k, float(t[k]),
+                           float(ver.arc[a.index]), tuple(map(float, a.body_point)),
+                           tuple(map(float, a.surface_point)), bool(a.lower_bound))
+
+    return ({n: call(a) for n, a in ver.approaches.items()},
+            {r: call(a) for r, a in ver.roles.items()})
+
+
+def actuator_effort(problem: PlanningProblem, q: np.ndarray, q0: np.ndarray) -> np.ndarray:
+    """Actuator effort of moving from ``q0`` (5,) to each of ``q`` (k, 5): the sum over the
+    coordinates of the travel as a fraction of its range (a half-turn of roll costs as much
+    as half the insertion stroke, whatever it does to the body)."""
+    sp = problem.space
+    span = np.maximum(np.asarray(sp.hi) - np.asarray(sp.lo), 1e-12)
+    return np.sum(np.abs(np.atleast_2d(q) - q0) / span, axis=1)
+
+
+_LOW_EFFORT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def low_effort_goals(problem: PlanningProblem) -> np.ndarray:
+    """Goal candidates (k, 5) with little actuation: the IK re-solved with the base roll held
+    at 0 and at the roll that puts the outer robot's bending plane through the target, added
+    to the problem's IK goals; only valid ones within the goal tolerance are kept (cached per
+    problem: the IK runs once, like the problem's own goals)."""
+    from tacter_ctrl.ik import IKOptions, IKProblem, IKSolver
+
+    hit = _LOW_EFFORT.get(problem)
+    if hit is not None:
+        return hit
+    sp, ck = problem.space, problem.checker
+    T0 = problem.scenario.entry.base_pose(0.0, 0.0)
+    p_b = np.linalg.inv(T0) @ np.append(problem.target_point, 1.0)
+    rolls = [0.0, math.atan2(p_b[1], p_b[0])]
+    solver = IKSolver(problem.model, IKOptions(tol=min(problem.goal_tolerance, 1e-5)))
+    cands = []
+    for roll in rolls:
+        if not (sp.lo[1] <= roll <= sp.hi[1]):
+            continue
+        ik = IKProblem.in_anatomy(problem.target_point, T0,
+                                  free=("tensions", "translations", "base_insertion",
+                                        "base_roll"),
+                                  bounds={"base_insertion": (sp.lo[0], sp.hi[0]),
+                                          "base_roll": (roll, roll)})
+        r = solver.solve(ik)
+        if not r.success:
+            continue
+        c = r.coordinates
+        cands.append([c["base_insertion"], c["base_roll"], c["tension:outer"],
+                      c["tension:inner_left/inner_right"], c["translation:inner"]])
+    Q = np.clip(np.array(cands), sp.lo, sp.hi) if cands else np.zeros((0, 5))
+    if len(Q):
+        slack, tip, _, _ = ck.evaluate(Q)
+        ok = (slack >= ck.inflate) & (np.linalg.norm(tip - problem.target_point, axis=1)
+                                      <= problem.goal_tolerance)
+        Q = Q[ok]
+    _LOW_EFFORT[problem] = Q
+    return Q
+
+
+def direct_path(problem: PlanningProblem, seed: int = 1, tries: int = 4) -> PathResult | None:
+    """The obvious motion to one of the lowest-effort goals (:func:`low_effort_goals` and the
+    IK goals, by :func:`actuator_effort`): the phased maneuver (:func:`phased_path`) or else
+    the straight actuator motion, when clear (every segment checked like a planner edge).
+    None when no such motion is clear (then search)."""
+    ck, sp = problem.checker, problem.space
+    G = np.concatenate([low_effort_goals(problem), problem.goals.q])
+    s0, m0 = ck.state_checks, ck.motion_checks
+    t0 = time.perf_counter()
+    order = np.argsort(actuator_effort(problem, G, problem.start), kind="stable")
+    for i in order[:tries]:
+        for path in (phased_path(problem.start, G[i]), np.stack([problem.start, G[i]])):
+            U = sp.to_u(path)
+            if all(_check_u_motion(sp, ck, a, b) for a, b in zip(U[:-1], U[1:], strict=True)):
+                dt = time.perf_counter() - t0
+                return PathResult(True, "solved", "RRTConnect", seed, path, path, dt, 0.0,
+                                  math.nan, ck.state_checks - s0, ck.motion_checks - m0)
+    return None
+
+
+def phased_path(q0: np.ndarray, goal: np.ndarray) -> np.ndarray:
+    """The paper's maneuver as waypoints (k, 5) from ``q0`` to ``goal``: (1) insert the base,
+    roll it and bend the outer robot (angle of attack), the inner robot retracted and
+    straight; (2) advance the inner robot along its straight line (follow-the-leader);
+    (3) bend the inner robot. Phases that move nothing are dropped."""
+    a = np.array([goal[0], goal[1], goal[2], q0[3], q0[4]])
+    b = np.array([goal[0], goal[1], goal[2], q0[3], goal[4]])
+    out = [np.asarray(q0, float)]
+    for w in (a, b, np.asarray(goal, float)):
+        if np.any(np.abs(w - out[-1]) > 1e-12):
+            out.append(w)
+    return np.array(out)
 
 
 def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1,
@@ -60,8 +197,15 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
         reason = f"{problem.goals.reason} (scenario: {problem.target_note})"
     else:
         reason = problem.goals.reason
-    say(f"planning with {planner} (seed {seed}, time limit {time_limit:g} s)")
-    res = plan_path(problem, planner, seed, time_limit)
+    res = None
+    if planner == "RRTConnect" and not problem.goals.empty:
+        res = direct_path(problem, seed)
+        if res is not None:
+            say(f"direct motion to the lowest-effort goal is clear "
+                f"({res.planning_time:.3f} s); no search needed")
+    if res is None:
+        say(f"planning with {planner} (seed {seed}, time limit {time_limit:g} s)")
+        res = plan_path(problem, planner, seed, time_limit)
     if not res.success:
         if not problem.goals.empty:
             reason = res.reason
@@ -95,8 +239,8 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
         planning_time=res.planning_time, total_time=0.0,
         path_length_tip=float(np.linalg.norm(np.diff(ver.tip, axis=0), axis=1).sum()),
         path_length_q=float(np.linalg.norm(np.diff(u, axis=0), axis=1).sum()),
-        min_clearance={r: float(g.min()) for r, g in ver.gap.items()},
-        min_slack=float(ver.slack.min()), follow_leader_deviation=ftl,
+        min_clearance={r: a.gap for r, a in ver.roles.items()},
+        min_slack=ver.min_slack, follow_leader_deviation=ftl,
         validity_checks=res.state_checks, waypoints=len(res.path), verified=ver.ok,
         goal_error=float(np.linalg.norm(ver.tip[-1] - problem.target_point)),
         duration=float(t[-1]))
@@ -112,16 +256,83 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
     else:
         reason = f"goal error {stats.goal_error * 1e3:.3f} mm above the tolerance"
     p = Plan(**base, success=ok, stats=stats, trajectory=traj, reason=None if ok else reason)
-    return PlanResult(ok, reason, p, res, problem.build_time, res.planning_time, t_post, total)
+    calls, role_calls = closest_calls(ver, t)
+    return PlanResult(ok, reason, p, res, problem.build_time, res.planning_time, t_post, total,
+                      calls, role_calls, ver)
+
+
+def _call_dict(c: ClosestCall) -> dict:
+    return {"structure": c.name, "role": c.role, "clearance_mm": round(c.gap * 1e3, 4),
+            "clearance_lower_bound": c.lower_bound, "slack_mm": round(c.slack * 1e3, 4),
+            "s_mm": round(c.arc * 1e3, 2), "t_s": round(c.t, 3), "sample": c.sample,
+            "body_point_mm": [round(x * 1e3, 3) for x in c.body_point],
+            "surface_point_mm": [round(x * 1e3, 3) for x in c.surface_point]}
+
+
+def format_clearance(gap: float, lower_bound: bool) -> str:
+    """'4.210' (exact) or '> 3.030' (a lower bound), mm."""
+    return f"{'> ' if lower_bound else ''}{gap * 1e3:.3f}"
+
+
+#: Smallest change of a coordinate that a phase description mentions (SI: m, rad, N, N, m).
+_PHASE_MIN = np.array([0.5e-3, math.radians(2.0), 0.05, 0.05, 0.5e-3])
+
+
+def describe_phases(Q: np.ndarray, ftl_limit: float = 1e-3) -> list[str]:
+    """What each segment between waypoints Q (k, 5) does, in words (a person's view of the
+    plan: insertion, roll, outer bend, inner translation, inner bend)."""
+    out = []
+    for a, b in zip(Q[:-1], Q[1:], strict=True):
+        d = b - a
+        parts = []
+        if abs(d[0]) >= _PHASE_MIN[0]:
+            parts.append(f"{'insert' if d[0] > 0 else 'retract'} the base "
+                         f"{abs(d[0]) * 1e3:.1f} mm")
+        if abs(d[1]) >= _PHASE_MIN[1]:
+            parts.append(f"roll the base {math.degrees(d[1]):+.0f} deg (sets the bending "
+                         "plane)")
+        if abs(d[2]) >= _PHASE_MIN[2]:
+            parts.append(f"{'bend' if d[2] > 0 else 'relax'} the outer robot (outer tendon "
+                         f"{a[2]:.2f} -> {b[2]:.2f} N: angle of attack)")
+        if abs(d[4]) >= _PHASE_MIN[4]:
+            parts.append(f"{'advance' if d[4] > 0 else 'withdraw'} the inner robot "
+                         f"{abs(d[4]) * 1e3:.1f} mm out of the outer robot")
+        if abs(d[3]) >= _PHASE_MIN[3]:
+            side = "left" if b[3] >= 0 else "right"
+            parts.append(f"bend the inner robot ({side} tendon {abs(a[3]):.2f} -> "
+                         f"{abs(b[3]):.2f} N)")
+        if parts:
+            out.append(", ".join(parts))
+    return out or ["no motion"]
+
+
+def actuator_travel(q: np.ndarray) -> dict:
+    """Total travel of each coordinate along samples q (k, 5), file units."""
+    d = np.abs(np.diff(np.asarray(q, float), axis=0)).sum(axis=0)
+    return {"base_insertion_mm": round(float(d[0]) * 1e3, 3),
+            "base_roll_deg": round(math.degrees(float(d[1])), 2),
+            "outer_tension_n": round(float(d[2]), 4),
+            "inner_tension_n": round(float(d[3]), 4),
+            "inner_translation_mm": round(float(d[4]) * 1e3, 3)}
 
 
 def summary(result: PlanResult) -> dict:
-    """JSON-ready summary (mm, s) of a plan result (the CLI's ``--json``)."""
+    """JSON-ready summary (mm, s) of a plan result (the CLI's ``--json``).
+
+    Clearances: ``min_clearance_mm`` per role with ``min_clearance_lower_bound`` per role
+    (True only where the value is a bound, not an exact mesh distance); ``clearance`` per
+    role and per wall / critical structure with where (``s_mm`` along the body from the base
+    of the flexible section, negative on the shaft) and when (``t_s``) it occurs.
+    Motion: ``path_length_actuator`` (the planner's configuration-space length, OMPL units of
+    about a mm of body motion), ``actuator_travel`` per coordinate, ``phases`` in words.
+    """
     s = result.plan.stats
 
     def mm(v):
         return None if not math.isfinite(v) else round(v * 1e3, 4)
 
+    roles = result.role_clearance
+    bound = {k: bool(roles[k].lower_bound) if k in roles else True for k in s.min_clearance}
     return {"success": result.success, "reason": result.reason,
             "planner": result.plan.planner, "seed": result.plan.seed,
             "target": result.plan.target_name,
@@ -130,7 +341,16 @@ def summary(result: PlanResult) -> dict:
             "total_time_s": round(result.total_time, 4),
             "path_length_tip_mm": round(s.path_length_tip * 1e3, 3),
             "min_clearance_mm": {k: round(v * 1e3, 4) for k, v in s.min_clearance.items()},
+            "min_clearance_lower_bound": bound,
+            "clearance": {"roles": {k: _call_dict(c) for k, c in roles.items()},
+                          "structures": {k: _call_dict(c)
+                                         for k, c in result.clearance.items()}},
             "min_slack_mm": mm(s.min_slack),
+            "path_length_actuator": round(s.path_length_q, 3),
+            "actuator_travel": (None if result.plan.trajectory is None
+                                else actuator_travel(result.plan.trajectory.q)),
+            "phases": (None if result.path is None or not result.success
+                       else describe_phases(result.path.path)),
             "follow_leader_deviation_mm": mm(s.follow_leader_deviation),
             "goal_error_mm": mm(s.goal_error), "duration_s": round(s.duration, 3),
             "waypoints": s.waypoints, "validity_checks": s.validity_checks,
@@ -138,4 +358,5 @@ def summary(result: PlanResult) -> dict:
             "samples": None if result.plan.trajectory is None else result.plan.trajectory.n}
 
 
-__all__ = ["BASE_AXES", "PlanResult", "plan", "summary"]
+__all__ = ["BASE_AXES", "ClosestCall", "PlanResult", "closest_calls", "format_clearance", "plan",
+           "summary"]
