@@ -56,3 +56,41 @@ def stack(n_tubes: int):
                       "tendons": [{"name": "t2_a", "offset_mm": 0.5, "angle_deg": 30,
                                    "max_tension_n": 2.0}]})
     return robot_from_dict({"name": f"stack{n_tubes}", "tubes": tubes})
+
+
+def tdcr(segments, backbone_radius=0.7e-3, youngs_modulus=54e9, poisson_ratio=0.3,
+         length=None, max_tension=20.0, name="tdcr"):
+    """Single-backbone tendon-driven continuum robot built directly (no robot file).
+
+    segments : list of (end m, [(offset m, angle rad), ...]) -- tendons ending at each
+    segment's end. Tendons may lie far outside the backbone (spacer disks). G = E / (2 (1+nu)).
+    """
+    import math
+
+    from tacter_ctrl.robot import Robot, Tendon, Tube
+    from tacter_ctrl.sections import SolidRod
+
+    length = max(end for end, _ in segments) if length is None else length
+    tendons = []
+    for k, (end, routed) in enumerate(segments):
+        for j, (offset, angle) in enumerate(routed):
+            tendons.append(Tendon(name=f"s{k}t{j}", offset=offset, angle=angle, end=end,
+                                  radius=0.1e-3, youngs_modulus=75e9, free_length=0.0,
+                                  max_tension=max_tension, max_stroke=0.05))
+    tube = Tube(name="backbone", length=length, section=SolidRod(backbone_radius),
+                youngs_modulus=youngs_modulus,
+                shear_modulus=youngs_modulus / (2 * (1 + poisson_ratio)),
+                tendons=tuple(tendons))
+    del math
+    return Robot(name=name, tubes=(tube,))
+
+
+def issue17_tdcr():
+    """Issue 17's case: 0.4 m nitinol backbone r 0.7 mm, E 54 GPa, G = E / 2.6, six tendons
+    on 10 mm spacer disks, three ending at 0.2 m (0, 120, 240 deg), three at the tip
+    (60, 180, 300 deg)."""
+    import math
+
+    d = math.radians
+    return tdcr([(0.2, [(10e-3, d(0)), (10e-3, d(120)), (10e-3, d(240))]),
+                 (0.4, [(10e-3, d(60)), (10e-3, d(180)), (10e-3, d(300))])])

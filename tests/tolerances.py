@@ -23,3 +23,12 @@ LINEAR_BEAM_REL = 5e-4
 
 #: Section properties vs a 4000 x 4000 midpoint quadrature of the cross-section.
 SECTION_QUADRATURE_REL = 2e-3
+
+#: General TDCRs (large offsets, large deflections) vs the independent Rucker-Webster
+#: shooting (DOP853 at rtol 1e-8, root residual 1e-9): issue 17 asks for 1e-3 mm. Both sides
+#: are ~1e-8 mm apart in practice (CF4 at 2 mm steps on 0.15-0.4 m robots).
+TDCR_ORACLE_M = 1e-6
+
+#: Base total wrench (backbone + tendons) vs the tip load moved to the base: the shooting
+#: residual is 1e-10 of the moment scale; integration round-off adds a little.
+GLOBAL_EQUILIBRIUM_REL = 1e-8

@@ -12,12 +12,14 @@ The backbone's own wrench follows by removing the tendons' share,
     R^T N = Kse (v - e3) + sum_j lambda_j q_j,
     R^T M = Kbt u       + sum_j lambda_j r_j x q_j,      q_j = (u x r_j + v) / |u x r_j + v|,
 
-which is solved for (v, u) by fixed-point iteration: from q_j = e3 (the exact answer when the
-tendons run parallel to the backbone) at each region start, then from the previous stage's
-strains inside a region (each iteration shrinks the error by about 0.3 on TACTER at full
-tension). Tendon terminations need no jump conditions in this
+which is solved for (v, u) by Newton iteration on u (v by substitution): from q_j = e3 (the exact
+answer when the tendons run parallel to the backbone) at each region start, then from the
+previous stage's strains inside a region. Tendon terminations need no jump conditions in this
 form: the paper's point force and moment (eqs. boundary_n / boundary_m) are internal to the
-total wrench. With no external load N = M = 0 and the solution is the closed form.
+total wrench, and so is the kink force of a tendon that runs on through a termination (its
+tangent jumps with the strains there; a jump condition with only the ending tendons' load, as
+in textbook Rucker-Webster implementations, drops it and breaks global equilibrium).
+With no external load N = M = 0 and the solution is the closed form.
 
 Integration: a 4th-order commutator-free Lie group method (CF4, Celledoni, Marthinsen & Owren
 2003) on SE(3) x R^k, exact for constant strains, so the shooting solution reproduces the
@@ -30,13 +32,40 @@ import casadi as ca
 
 from tacter_ctrl.model.lie import ca_se3_exp, ca_skew
 
-#: Fixed-point iterations of the strain solve inside a step, each started from the previous
-#: stage's strains (warm). On TACTER at full tension with a 0.05 N side load the tip moves
-#: 0.6 / 0.27 / 0.07 um with 1 / 2 / 3 iterations against a converged solve.
-STRAIN_ITERATIONS = 3
-#: Iterations from the parallel-tendon guess at the start of each region (cold start). The
-#: contraction is about 0.3 per iteration on TACTER at full tension and 0.05 N side load.
-STRAIN_ITERATIONS_COLD = 14
+#: Newton iterations of the strain solve inside a step, each started from the previous
+#: stage's strains (warm). Newton converges quadratically, so two are at round-off on TACTER
+#: and on general TDCRs with 15 mm tendon offsets (tests/test_model_tdcr.py).
+STRAIN_ITERATIONS = 2
+#: Newton iterations from the parallel-tendon guess at the start of each region (cold start).
+STRAIN_ITERATIONS_COLD = 6
+
+
+def _newton_update(v, u, nb, mb, kbt_inv, kse_inv, tendon_r, lam):
+    """One strain update: v by substitution, u by a Newton step (3x3), from (v, u).
+
+    With q_j = w_j / |w_j|, w_j = u x r_j + v, the moment residual
+    g(u) = u - Kbt^-1 (mb - sum_j lam_j r_j x q_j) has the Jacobian
+    I + Kbt^-1 dT/du, dT/du = -sum_j lam_j [r_j] P_j [r_j], P_j = (I - q_j q_j^T) / |w_j|.
+    The shear/extension coupling (lambda / GA, ~1e-3 and smaller) is left to the substitution
+    of v, which therefore converges at that rate.
+    """
+    e3 = ca.DM([0, 0, 1])
+    sum_q = ca.DM.zeros(3)
+    sum_rq = ca.DM.zeros(3)
+    dt_du = ca.DM.zeros(3, 3)
+    for j, r in enumerate(tendon_r):
+        w = ca.cross(u, r) + v
+        nw = ca.norm_2(w)
+        q = w / nw
+        sum_q += lam[j] * q
+        sum_rq += lam[j] * ca.cross(r, q)
+        rx = ca_skew(r)
+        proj = (ca.DM.eye(3) - ca.mtimes(q, q.T)) / nw
+        dt_du -= lam[j] * ca.mtimes([rx, proj, rx])
+    v_new = e3 + ca.mtimes(kse_inv, nb - sum_q)
+    g = u - ca.mtimes(kbt_inv, mb - sum_rq)
+    jac = ca.DM.eye(3) + ca.mtimes(kbt_inv, dt_du)
+    return v_new, u - ca.solve(jac, g)
 
 
 def ca_strains(rot, moment, force, kbt_inv, kse_inv, tendon_r, lam, iterations=None,
@@ -47,6 +76,11 @@ def ca_strains(rot, moment, force, kbt_inv, kse_inv, tendon_r, lam, iterations=N
     tendon_r : list of 3x1 tendon positions; lam : n_t x 1 tensions (zero where not routed);
     guess : optional (v, u) to start from (default: tendons parallel to the backbone, q = e3,
     with STRAIN_ITERATIONS_COLD iterations).
+
+    Newton on the curvature (see :func:`_newton_update`). The earlier plain fixed point
+    contracts by about sum lambda r^2 / GJ per iteration: fine for TACTER (0.3) but slow or
+    divergent for disk-routed TDCRs (15 mm offsets, tens of newtons), where its truncation
+    moved the tip by micrometres.
     """
     mb = ca.mtimes(rot.T, moment)
     nb = ca.mtimes(rot.T, force)
@@ -68,15 +102,7 @@ def ca_strains(rot, moment, force, kbt_inv, kse_inv, tendon_r, lam, iterations=N
             v = e3 + ca.mtimes(kse_inv, nb)
             u = ca.mtimes(kbt_inv, mb)
     for _ in range(iterations if n_t else 0):
-        sum_q = ca.DM.zeros(3)
-        sum_rq = ca.DM.zeros(3)
-        for j in range(n_t):
-            w = ca.cross(u, tendon_r[j]) + v
-            q = w / ca.norm_2(w)
-            sum_q += lam[j] * q
-            sum_rq += lam[j] * ca.cross(tendon_r[j], q)
-        v = e3 + ca.mtimes(kse_inv, nb - sum_q)
-        u = ca.mtimes(kbt_inv, mb - sum_rq)
+        v, u = _newton_update(v, u, nb, mb, kbt_inv, kse_inv, tendon_r, lam)
     return v, u
 
 
