@@ -17,6 +17,8 @@ Schema (keys other programs rely on; unknown keys are refused so typos surface):
                  | {type: solid_rod, radius_mm}
                  | {type: custom, area_mm2, second_moment_mm4, polar_moment_mm4,
                     second_moment_2_mm4?, outer_radius_mm?}
+                 # every type also takes disk_radius_mm?: spacer disks on the backbone
+                 # (disk-routed tendon robots); tendons may then lie anywhere within the disk
         youngs_modulus_gpa: 84
         shear_modulus_gpa: 28.8
         translation_mm: [0, 30]              # inner tubes: exposed length beyond the next tip
@@ -30,6 +32,7 @@ Schema (keys other programs rely on; unknown keys are refused so typos surface):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Mapping
 from contextlib import contextmanager
@@ -146,7 +149,7 @@ def _section(source: str, where: str, data: Any) -> Section:
         raise RobotFileError(source, f"{where}.type", f"unknown section type {kind!r}; "
                              f"use one of: {known}")
     req, opt = _SECTION_KEYS[kind]
-    c = _Checker(source, where, data, (req | {"type"}, opt))
+    c = _Checker(source, where, data, (req | {"type"}, opt | {"disk_radius_mm"}))
     if kind == "notched_tube":
         ro = c.number("outer_radius_mm", positive=True) * MM
         ri = c.number("inner_radius_mm", positive=True) * MM
@@ -190,6 +193,19 @@ def _section(source: str, where: str, data: Any) -> Section:
     )
 
 
+def _with_disk(source: str, where: str, data: Mapping, section: Section) -> Section:
+    """``section`` with the optional ``disk_radius_mm`` (spacer disks) applied."""
+    if data.get("disk_radius_mm") is None:
+        return section
+    c = _Checker(source, where, {"disk_radius_mm": data["disk_radius_mm"]},
+                 (set(), {"disk_radius_mm"}))
+    disk = c.number("disk_radius_mm", positive=True) * MM
+    if disk < section.body_radius * (1 - 1e-9):
+        c.fail("disk_radius_mm", f"disk {disk / MM:g} mm is smaller than the section's outer "
+               f"radius {section.body_radius / MM:g} mm; give the spacer disks' radius")
+    return dataclasses.replace(section, disk_radius=disk)
+
+
 def _tendon(source: str, where: str, data: Any, tube_length: float, section: Section,
             default_free_length: float) -> Tendon:
     c = _Checker(source, where, data, _TENDON_KEYS)
@@ -206,9 +222,11 @@ def _tendon(source: str, where: str, data: Any, tube_length: float, section: Sec
     # Tendon position relative to the geometric centre must lie inside the body.
     cx, cy = section.centroid_offset
     px, py = cx + offset * math.cos(angle), cy + offset * math.sin(angle)
-    if math.hypot(px, py) + radius > section.body_radius * (1 + 1e-9):
+    if math.hypot(px, py) + radius > section.routing_radius * (1 + 1e-9):
+        where_to = ("disk" if section.disk_radius is not None else "section")
         c.fail("offset_mm", f"tendon at {math.hypot(px, py) / MM:.3f} mm from the centre lies "
-               f"outside the section (outer radius {section.body_radius / MM:g} mm)")
+               f"outside the {where_to} (radius {section.routing_radius / MM:g} mm); for "
+               "tendons on spacer disks give the section a larger disk_radius_mm")
     end = c.number("end_mm", tube_length / MM, positive=True) * MM
     if end > tube_length * (1 + 1e-12):
         c.fail("end_mm", f"termination {end / MM:g} mm is beyond the tube's flexible length "
@@ -246,7 +264,8 @@ def robot_from_dict(data: Any, source: str = "<dict>") -> Robot:
         rigid = tc.number("rigid_length_mm", 0.0, nonnegative=True) * MM
         if k == 0:
             outer_rigid = rigid
-        section = _section(source, f"{where}.section", raw["section"])
+        section = _with_disk(source, f"{where}.section", raw["section"],
+                             _section(source, f"{where}.section", raw["section"]))
         lo, hi = tc.pair("translation_mm", (0.0, 0.0))
         if k == 0 and (lo, hi) != (0.0, 0.0):
             tc.fail("translation_mm", "the outermost tube does not translate (its advance is "

@@ -28,7 +28,7 @@ section. The paper marks its d_na and I_na formulas "needs fixing"; the derivati
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass(frozen=True)
@@ -75,9 +75,27 @@ class Section:
 
     ``i_xx``: second moment about the section x axis (resists bending toward +-y);
     ``i_yy``: about the y axis (resists bending toward +-x, the tendon side);
-    ``j``: torsion constant. ``body_radius``: radius of the envelope used for clearance.
+    ``j``: torsion constant. ``body_radius``: radius of the bending member's outline.
     ``centroid_offset``: (x, y) of the neutral axis relative to the geometric centre, m.
+
+    ``disk_radius`` (m, optional, keyword): radius of spacer disks threaded on the backbone
+    (disk-routed tendon robots). Tendons may then sit anywhere within the disk
+    (:attr:`routing_radius`), and the disks are the body's envelope for clearance
+    (:attr:`envelope_radius`). The disks carry no load along the backbone: stiffness, area and
+    the neutral axis stay those of the bending member.
     """
+
+    disk_radius: float | None = field(default=None, kw_only=True)
+
+    @property
+    def routing_radius(self) -> float:
+        """m: tendons must lie within this distance of the geometric centre."""
+        return self.body_radius if self.disk_radius is None else self.disk_radius
+
+    @property
+    def envelope_radius(self) -> float:
+        """m: radius of the robot's outline at this section (clearance checks)."""
+        return max(self.body_radius, self.disk_radius or 0.0)
 
     @property
     def area(self) -> float:  # pragma: no cover - abstract

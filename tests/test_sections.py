@@ -97,3 +97,56 @@ def test_tube_section():
     assert t.area == pytest.approx(math.pi * 3 * MM**2)
     assert t.i_yy == pytest.approx(math.pi * 15 / 4 * MM**4)
     assert t.j == pytest.approx(2 * t.i_yy)
+
+
+def test_disk_routed_robot_file_loads_and_solves():
+    from model_fixtures import issue17_tdcr
+
+    from tacter_ctrl.model import TactModel
+    from tacter_ctrl.robot_file import default_robot_path
+
+    path = default_robot_path().parent / "tdcr_disks.yaml"
+    robot = load_robot(path)
+    sec = robot.tubes[0].section
+    assert sec.disk_radius == pytest.approx(12 * MM)
+    assert sec.routing_radius == pytest.approx(12 * MM)
+    assert sec.envelope_radius == pytest.approx(12 * MM)
+    # The disks add no stiffness: the rod's own section values.
+    assert sec.area == pytest.approx(math.pi * (0.7 * MM) ** 2)
+    assert [td.offset for td in robot.tendons] == pytest.approx([10 * MM] * 6)
+    # Same robot as the TDCR oracle fixture: same unloaded shape.
+    ref = issue17_tdcr()
+    tensions = {"p0": 1.5, "d180": 1.0}
+    a = TactModel(robot, use_codegen=False)
+    b = TactModel(ref, use_codegen=False)
+    fa = a.solve(a.actuation(tensions=tensions))
+    fb = b.solve(b.actuation(tensions={"s0t0": 1.5, "s1t1": 1.0}))
+    assert np.max(np.abs(fa.tip_position - fb.tip_position)) < 1e-6
+    assert np.all(fa.radius == pytest.approx(12 * MM))
+
+
+def test_disk_radius_errors_name_the_field():
+    import copy
+
+    import yaml
+
+    from tacter_ctrl.errors import RobotFileError
+    from tacter_ctrl.robot_file import default_robot_path, robot_from_dict
+
+    raw = yaml.safe_load((default_robot_path().parent / "tdcr_disks.yaml").read_text())
+    no_disk = copy.deepcopy(raw)
+    del no_disk["tubes"][0]["section"]["disk_radius_mm"]
+    with pytest.raises(RobotFileError, match=r"tendons\[0\]\.offset_mm.*disk_radius_mm"):
+        robot_from_dict(no_disk)
+    small = copy.deepcopy(raw)
+    small["tubes"][0]["section"]["disk_radius_mm"] = 8
+    with pytest.raises(RobotFileError, match=r"tendons\[0\]\.offset_mm.*outside the disk"):
+        robot_from_dict(small)
+    tiny = copy.deepcopy(raw)
+    tiny["tubes"][0]["section"]["disk_radius_mm"] = 0.5
+    with pytest.raises(RobotFileError, match=r"section\.disk_radius_mm.*smaller"):
+        robot_from_dict(tiny)
+    bad = copy.deepcopy(raw)
+    bad["tubes"][0]["section"]["disk_radius_mm"] = "big"
+    with pytest.raises(RobotFileError, match=r"section\.disk_radius_mm.*number"):
+        robot_from_dict(bad)

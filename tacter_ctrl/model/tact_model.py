@@ -221,7 +221,7 @@ class TactModel:
     def _finish(self, act, topo, P, R, s, n, m, ends, lengths, strokes, tip_p, tip_r, x,
                 converged, iterations, residual, method, t0) -> FKResult:
         rb, tb = base_transform(act.base_insertion, act.base_roll)
-        radius_by_region = np.array([self.robot.tubes[r.tubes[0]].section.body_radius
+        radius_by_region = np.array([self.robot.tubes[r.tubes[0]].section.envelope_radius
                                      for r in topo.regions])
         if P is not None:
             region = self._node_region(topo)
