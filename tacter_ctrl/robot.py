@@ -81,7 +81,8 @@ class Tube:
     def kbt(self) -> np.ndarray:
         """(3, 3) bending/torsion stiffness diag(E Ixx, E Iyy, G J), N m^2."""
         s = self.section
-        return np.diag([self.youngs_modulus * s.i_xx, self.youngs_modulus * s.i_yy,
+        ix, iy = s.bending_moments
+        return np.diag([self.youngs_modulus * ix, self.youngs_modulus * iy,
                         self.shear_modulus * s.j])
 
     @property

@@ -18,7 +18,9 @@ Schema (keys other programs rely on; unknown keys are refused so typos surface):
                  | {type: custom, area_mm2, second_moment_mm4, polar_moment_mm4,
                     second_moment_2_mm4?, outer_radius_mm?}
                  # every type also takes disk_radius_mm?: spacer disks on the backbone
-                 # (disk-routed tendon robots); tendons may then lie anywhere within the disk
+                 # (disk-routed tendon robots); tendons may then lie anywhere within the disk;
+                 # and second_moment_mm4? / second_moment_2_mm4? (bending toward +-x / +-y):
+                 # measured values replacing the computed ones (anisotropic bending)
         youngs_modulus_gpa: 84
         shear_modulus_gpa: 28.8
         translation_mm: [0, 30]              # inner tubes: exposed length beyond the next tip
@@ -149,7 +151,9 @@ def _section(source: str, where: str, data: Any) -> Section:
         raise RobotFileError(source, f"{where}.type", f"unknown section type {kind!r}; "
                              f"use one of: {known}")
     req, opt = _SECTION_KEYS[kind]
-    c = _Checker(source, where, data, (req | {"type"}, opt | {"disk_radius_mm"}))
+    c = _Checker(source, where, data, (req | {"type"},
+                                       opt | {"disk_radius_mm", "second_moment_mm4",
+                                              "second_moment_2_mm4"}))
     if kind == "notched_tube":
         ro = c.number("outer_radius_mm", positive=True) * MM
         ri = c.number("inner_radius_mm", positive=True) * MM
@@ -194,7 +198,16 @@ def _section(source: str, where: str, data: Any) -> Section:
 
 
 def _with_disk(source: str, where: str, data: Mapping, section: Section) -> Section:
-    """``section`` with the optional ``disk_radius_mm`` (spacer disks) applied."""
+    """``section`` with the optional ``disk_radius_mm`` (spacer disks) and, for computed
+    sections, measured second moments applied."""
+    if not isinstance(section, CustomSection):
+        given = {}
+        for key, attr in (("second_moment_mm4", "second_moment_y"),
+                          ("second_moment_2_mm4", "second_moment_x")):
+            if data.get(key) is not None:
+                given[attr] = _Checker(source, where, {key: data[key]}, (set(), {key})).number(
+                    key, positive=True) * MM**4
+        section = dataclasses.replace(section, **given) if given else section
     if data.get("disk_radius_mm") is None:
         return section
     c = _Checker(source, where, {"disk_radius_mm": data["disk_radius_mm"]},

@@ -83,9 +83,25 @@ class Section:
     (:attr:`routing_radius`), and the disks are the body's envelope for clearance
     (:attr:`envelope_radius`). The disks carry no load along the backbone: stiffness, area and
     the neutral axis stay those of the bending member.
+
+    Bending is anisotropic wherever ``i_xx != i_yy`` (notched tube: the spine side against
+    across; spine rods with ``rod_offset``: in the rods' plane against across); the model
+    rotates each tube's ``diag(E I_x, E I_y, G J)`` by the tube's rotation.
     """
 
     disk_radius: float | None = field(default=None, kw_only=True)
+    #: Measured or calibrated second moments replacing the computed ones (m^4, optional):
+    #: ``second_moment_y`` for bending toward +-x (about y; the notched tube's spine bending,
+    #: the spine rods' in-plane bending), ``second_moment_x`` toward +-y (about x; across).
+    second_moment_y: float | None = field(default=None, kw_only=True)
+    second_moment_x: float | None = field(default=None, kw_only=True)
+
+    @property
+    def bending_moments(self) -> tuple[float, float]:
+        """(I about x, I about y), m^4: the computed values unless the file overrides them."""
+        ix = self.i_xx if self.second_moment_x is None else self.second_moment_x
+        iy = self.i_yy if self.second_moment_y is None else self.second_moment_y
+        return ix, iy
 
     @property
     def routing_radius(self) -> float:
