@@ -243,3 +243,121 @@ def damped_newton(fn: ShootingFunctions, x0: np.ndarray, q: np.ndarray, tol: flo
             return NewtonOutcome(x, norm, it, False, tuple(tip))
         x, r, jac, norm, tip = x_new, r_new, jac_new, n_new, tip_new
     return NewtonOutcome(x, norm, it, norm <= tol, tuple(tip))
+
+
+def build_twist_functions(c: StackConstants, topo: Topology, m_scale: float,
+                          use_codegen: bool = True) -> ShootingFunctions:
+    """:func:`build_functions` with relative twist between the tubes (:mod:`.twist`).
+
+    Unknowns x = [M(0) / M_scale (3), tau_i(0) / M_scale for every tube but the innermost];
+    residual = [(M(L) - M_tip) / M_scale, tau_i(end of tube i) / M_scale].
+    """
+    from tacter_ctrl.model import twist as tw
+
+    n_t = len(c.tendon_tube)
+    n_tubes = len(c.kbt)
+    n_x = 3 + n_tubes - 1
+    n_q = n_t + 2 * n_tubes + 11
+    sl = unpack_slices(n_t, n_tubes)
+    x = ca.MX.sym("x", n_x)
+    q = ca.MX.sym("q", n_q)
+    lam = q[sl["tensions"]]
+    trans = q[sl["translations"]]
+    alpha = q[sl["rotations"]]
+    base = q[sl["base"]]
+    rpsi = ca_rot_z(base[1])
+    force_m = ca.mtimes(rpsi.T, q[sl["tip_force"]])
+    tipm_m = ca.mtimes(rpsi.T, q[sl["tip_moment"]])
+    grav_m = ca.mtimes(rpsi.T, q[sl["gravity"]])
+    regions, _ = ca_region_values(c, topo, trans, alpha)
+    tendon_tube = tuple(int(k) for k in c.tendon_tube)
+    kdiag = ca.DM(np.array([np.diag(k) for k in c.kbt]).T)
+    r0 = ca.DM(np.vstack([c.tendon_xy.T, np.zeros((1, n_t))])) if n_t else ca.DM.zeros(3, 1)
+    step = tw.build_twist_step(n_t, n_tubes, tendon_tube)
+    start_fn = tw.build_twist_start(n_t, n_tubes, tendon_tube)
+    wrench = tw.build_twist_wrench(n_t, n_tubes, tendon_tube)
+    distal = [0] * len(regions)
+    acc = 0
+    for i in range(len(regions) - 1, -1, -1):
+        distal[i] = acc
+        acc = acc + regions[i]["density"] * (regions[i]["end"] - regions[i]["start"])
+    tau0 = ca.vertcat(x[3:] * m_scale, 0) if n_tubes > 1 else ca.MX.zeros(1)
+    X = ca.vertcat(ca.MX.zeros(3), ca.reshape(ca.MX.eye(3), 9, 1), x[:3] * m_scale,
+                   ca.MX.zeros(n_t), ca.DM([0, 0, 1]), ca.MX.zeros(2 + n_tubes),
+                   ca.MX.zeros(n_tubes), tau0)
+    o_tau = 20 + n_t + 2 * n_tubes
+    states, forces, args_nodes = [X], [], []
+    tau_end: dict[int, ca.MX] = {}
+    accum: dict[int, ca.Function] = {}
+    for i, (reg, treg) in enumerate(zip(regions, topo.regions, strict=True)):
+        length = reg["end"] - reg["start"]
+        steps = reg["steps"]
+        h = length / steps
+        lam_k = lam * ca.DM(reg["mask"]) if n_t else ca.MX.zeros(0)
+        present = np.zeros(n_tubes)
+        present[list(treg.tubes)] = 1.0
+        last = np.zeros(n_tubes)
+        last[max(treg.tubes)] = 1.0
+        ref = np.zeros(n_tubes)
+        ref[min(treg.tubes)] = 1.0
+        rargs = [reg["kse_inv"], kdiag, alpha, ca.DM(present), ca.DM(last), ca.DM(ref), r0,
+                 lam_k, ca.DM(reg["mask"])]
+        dn = -reg["density"] * grav_m
+        n_start = force_m + grav_m * (distal[i] + reg["density"] * length)
+        ks = ca.DM(np.arange(steps + 1)).T * h
+        n_nodes = ca.repmat(n_start, 1, steps + 1) + ca.mtimes(dn, ks)
+        if steps not in accum:
+            accum[steps] = step.mapaccum(f"twist_{steps}", steps)
+        X = start_fn(X, n_start, *rargs)
+        traj = accum[steps](X, h, n_nodes[:, :steps], dn, *rargs)
+        X = traj[:, -1]
+        states.append(traj)
+        for k in treg.tubes:
+            tau_end[k] = X[o_tau + k]
+        first = 0 if i == 0 else 1
+        count = steps + 1 - first
+        forces.append(n_nodes[:, first:])
+        args_nodes.append((count, reg["kse"], rargs))
+    mom = X[12:15]
+    p, ell = X[0:3], X[15:15 + n_t]
+    rot = ca.reshape(X[3:12], 3, 3)
+    traj = ca.horzcat(*states)
+    # Node wrenches: one mapped call per region (region constants differ).
+    n_list, m_list = [], []
+    col = 0
+    for count, kse, rargs in args_nodes:
+        cols = traj[:, col:col + count]
+        col += count
+        fmap = wrench.map(count)
+        nn, mm = fmap(cols, forces[len(n_list)], kse, *rargs)
+        n_list.append(nn)
+        m_list.append(mm)
+    nodes_n, nodes_m = ca.horzcat(*n_list), ca.horzcat(*m_list)
+    s_nodes = []
+    for i, reg in enumerate(regions):
+        length = reg["end"] - reg["start"]
+        first = 0 if i == 0 else 1
+        for k in range(first, reg["steps"] + 1):
+            s_nodes.append(reg["start"] + length * (k / reg["steps"]))
+    resid = ca.vertcat((mom - tipm_m) / m_scale,
+                       *[tau_end[k] / m_scale for k in range(n_tubes - 1)])
+    p_tip = ca.vertcat(0, 0, base[0]) + ca.mtimes(rpsi, p)
+    r_tip = ca.mtimes(rpsi, rot)
+    strokes = ca_strokes(c, trans, lam, ell, n_tubes)
+    strokes = ca.vertcat(*strokes) if n_t else ca.MX.zeros(0)
+    y = ca.vertcat(p_tip, ca.reshape(r_tip, 9, 1), strokes)
+    funcs = {
+        "newton": ca.Function("twist_newton", [x, q], [resid, ca.jacobian(resid, x), p_tip,
+                                                       r_tip, strokes, ell]),
+        "residual": ca.Function("twist_residual", [x, q], [resid]),
+        "tip": ca.Function("twist_tip", [x, q], [p_tip, r_tip, strokes, ell]),
+        "jac": ca.Function("twist_jac", [x, q], [ca.jacobian(resid, x), ca.jacobian(resid, q),
+                                                 ca.jacobian(y, x), ca.jacobian(y, q)]),
+        "nodes": ca.Function("twist_nodes", [x, q], [
+            traj[0:3, :], traj[3:12, :], nodes_n, nodes_m, ca.horzcat(*s_nodes)]),
+    }
+    sym = {"x": x, "q": q, "resid": resid, "p_tip": p_tip, "r_tip": r_tip, "strokes": strokes}
+    out = ShootingFunctions(funcs["newton"], funcs["residual"], funcs["tip"], funcs["jac"],
+                            funcs["nodes"], sym, codegen.start(funcs) if use_codegen else None)
+    out.upgrade()
+    return out

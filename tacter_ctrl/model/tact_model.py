@@ -26,6 +26,7 @@ from tacter_ctrl.model.shooting import (
     NewtonOutcome,
     ShootingFunctions,
     build_functions,
+    build_twist_functions,
     damped_newton,
     moment_scale,
 )
@@ -48,14 +49,24 @@ class TactModel:
         Largest distance between backbone nodes (and integration step), default 1 mm.
     use_codegen : bool
         Compile the CasADi functions to C (cached on disk) when a compiler is present.
+    twist : bool
+        Let the tubes twist against each other (the paper's theta states with each tube's
+        torsional equilibrium, :mod:`tacter_ctrl.model.twist`). Off by default: the closed
+        form (and everything built on it: IK, planners, control) is the locked model, and
+        with twist every solve goes through the shooting (see docs/model.md for the cost).
+        Single-tube robots are unaffected.
     """
 
-    def __init__(self, robot: Robot, step: float = 1e-3, use_codegen: bool = True):
+    def __init__(self, robot: Robot, step: float = 1e-3, use_codegen: bool = True,
+                 twist: bool = False):
         if not step > 0:
             raise InputError(f"step: must be > 0 m, got {step}")
         self.robot = robot
         self.step = float(step)
         self.use_codegen = use_codegen
+        self.twist = bool(twist) and len(robot.tubes) > 1
+        #: Length of the shooting unknown (base moment, plus one torsion per outer tube).
+        self.n_shoot = 3 + (len(robot.tubes) - 1 if self.twist else 0)
         self.constants = stack_constants(robot)
         self._events = stack_events(robot)
         self._functions: dict[tuple, ShootingFunctions] = {}
@@ -134,7 +145,8 @@ class TactModel:
         """Compiled shooting functions for ``topo`` (built on first use, then cached)."""
         fn = self._functions.get(topo.key)
         if fn is None:
-            fn = build_functions(self.constants, topo, self.m_scale, self.use_codegen)
+            build = build_twist_functions if self.twist else build_functions
+            fn = build(self.constants, topo, self.m_scale, self.use_codegen)
             self._functions[topo.key] = fn
         else:
             fn.upgrade()
@@ -199,7 +211,8 @@ class TactModel:
         if method == "closed_form" and act.has_load:
             raise InputError("method closed_form is exact only without tip load and gravity")
         topo = self.topology(act)
-        if method == "closed_form" or (method == "auto" and not act.has_load):
+        if method == "closed_form" or (method == "auto" and not act.has_load
+                                       and not self.twist):
             return self._closed_form(act, topo, nodes, t0)
         return self._shooting(act, topo, warm_start, nodes, t0)
 
@@ -290,9 +303,11 @@ class TactModel:
         if isinstance(warm_start, FKResult):
             x0 = warm_start.shooting_state
         elif warm_start is not None:
-            x0 = np.asarray(warm_start, dtype=float).reshape(3)
+            x0 = np.asarray(warm_start, dtype=float).reshape(self.n_shoot)
         else:
             x0 = self._initial_guess(act, topo)
+        if x0.shape != (self.n_shoot,):  # e.g. a warm start from a model without twist
+            x0 = np.concatenate([x0[:3], np.zeros(self.n_shoot - 3)])
         res = damped_newton(fn, x0, q, SHOOTING_TOL)
         iterations = res.iterations
         if not res.converged:
@@ -325,7 +340,7 @@ class TactModel:
     def _continuation(self, fn, act, topo):
         """Ramp the external loads from zero (exact start x = 0) to their full value."""
         total = 0
-        x = np.zeros(3)
+        x = np.zeros(self.n_shoot)
         done, inc = 0.0, 0.25
         res = None
         while done < 1.0 and inc > 1e-4:
@@ -359,7 +374,7 @@ class TactModel:
         fk = self.solve(act, warm_start=warm_start, nodes=nodes)
         topo = self.topology(act)
         q = pack(act)
-        if actuation_only and not act.has_load:
+        if actuation_only and not act.has_load and not self.twist:
             fn = self._cf_jacobian(topo)
             dy = np.asarray(fn(q))
         else:
