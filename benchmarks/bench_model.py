@@ -7,6 +7,8 @@ shipped TACTER with a tip load:
 * closed form (tip only, and with the backbone nodes), no load;
 * shooting cold (guess from the unloaded shape) and warm (from a nearby configuration);
 * the full Jacobian (implicit function theorem through the solve);
+* twist on vs off (issue 17): warm loaded solve and full Jacobian of ``TactModel(twist=True)``
+  against the locked model, same configurations, same process (``--twist`` runs only this);
 * the baseline: the same equations (total-wrench form) integrated by ``solve_ivp`` (RK45)
   region by region and shot with ``scipy.optimize.root``, the way public Python tutorials
   solve Cosserat rods; warm-started the same way. Ratios are baseline / tacter, measured in
@@ -102,8 +104,43 @@ class ScipyShooting:
         return sol.x, self.shoot(sol.x, act)[0:3]
 
 
+def twist_comparison(robot, acts) -> list[tuple[str, float, float]]:
+    """(name, locked ms, twist ms) for the warm loaded solve and the full Jacobian."""
+    locked = TactModel(robot)
+    free = TactModel(robot, twist=True)
+    t0 = time.perf_counter()
+    ok = locked.wait_compiled(acts[0]) and free.wait_compiled(acts[0])
+    print(f"  compiled (locked + twist): {ok} ({time.perf_counter() - t0:.1f} s)", flush=True)
+    out = []
+    for name, warm_fn in (("warm loaded solve", lambda m, p: m.solve(p[0], warm_start=p[1],
+                                                                        nodes=False)),
+                          ("full Jacobian (IFT)", lambda m, p: m.jacobian(p[0],
+                                                                        warm_start=p[1]))):
+        times = []
+        for m in (locked, free):
+            refs = [m.solve(a, nodes=False) for a in acts]
+            near = [a.replace(tensions=a.tensions * 1.01 + 0.01, tip_force=a.tip_force * 1.02)
+                    for a in acts]
+            pairs = list(zip(near, refs, strict=True))
+            times.append(median_time(lambda p, m=m, f=warm_fn: f(m, p), pairs, 3))
+        out.append((name, times[0], times[1]))
+    return out
+
+
+def print_twist(rows) -> None:
+    print("\nrelative twist (TactModel(twist=True)) vs locked tubes, medians, same process")
+    for name, a, b in rows:
+        print(f"  {name:24s} locked {a * 1e3:8.3f} ms   twist {b * 1e3:8.3f} ms   "
+              f"ratio {b / a:5.2f}x")
+
+
 def main() -> None:
+    import sys
+
     robot = load_robot()
+    if "--twist" in sys.argv[1:]:
+        print_twist(twist_comparison(robot, configurations(60)))
+        return
     model = TactModel(robot)
     acts = configurations(60)
     print("compiling the model code (cached after the first run)...", flush=True)
@@ -149,6 +186,7 @@ def main() -> None:
         print(f"  {name:40s} {t * 1e3:9.3f} ms{extra}")
     print(f"  warm shooting vs baseline: {base_warm / warm:.0f}x faster (target >= 50x)")
     print(f"  baseline vs tacter tip gap: max {max(gaps) * 1e6:.3f} um")
+    print_twist(twist_comparison(robot, acts))
 
 
 if __name__ == "__main__":
