@@ -323,7 +323,8 @@ def build_twist_functions(c: StackConstants, topo: Topology, m_scale: float,
     rot = ca.reshape(X[3:12], 3, 3)
     traj = ca.horzcat(*states)
     # Node wrenches: one mapped call per region (region constants differ).
-    n_list, m_list = [], []
+    n_list: list = []
+    m_list: list = []
     col = 0
     for count, kse, rargs in args_nodes:
         cols = traj[:, col:col + count]
