@@ -10,7 +10,7 @@ ELASTICA_REL = 1e-4
 
 #: Independent solve_bvp (Rucker & Webster's explicit form, collocation at tol 1e-8) vs the
 #: shooting solver with tip load: 1 um covers the collocation tolerance and the strain
-#: solve's truncated fixed point (error ~ (lambda r^2 / EI)^k of a second-order term).
+#: solve's truncated Newton iteration (2 warm steps; quadratic, far below this).
 BVP_AGREEMENT_M = 1e-6
 
 #: AD Jacobian vs central finite differences (step 1e-6 of the input's scale):

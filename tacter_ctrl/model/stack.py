@@ -3,7 +3,8 @@
 Where tubes overlap they share the centerline and a common material frame; tube i's section
 frame is the common frame turned by its rotation alpha_i about z, so its stiffness adds as
 ``Rz(alpha_i) K_i Rz(alpha_i)^T`` and its tendons sit at ``Rz(alpha_i) r_j`` (DESIGN.md,
-Mechanics). Relative twist between tubes along s is neglected: the tubes are straight, and on
+Mechanics). Here relative twist between tubes along s is neglected (the option
+``TactModel(twist=True)`` adds it, :mod:`tacter_ctrl.model.twist`): the tubes are straight, and on
 TACTER the outer tendon runs in a groove of the inner robot that keys the two together.
 """
 
