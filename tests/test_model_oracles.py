@@ -31,7 +31,7 @@ def random_actuation(robot, rng, load=0.0):
                                  rng.uniform(-math.pi, math.pi), tip_force=force)
 
 
-@pytest.mark.parametrize("n_tubes", [1, 2, 3])
+@pytest.mark.parametrize("n_tubes", [1, 2, pytest.param(3, marks=pytest.mark.slow)])
 def test_closed_form_and_shooting_agree(n_tubes):
     robot = stack(n_tubes)
     model = TactModel(robot)
@@ -126,7 +126,8 @@ def test_multi_segment_tendon_robot_closed_form():
     assert angle == pytest.approx(np.linalg.norm(u_last) * (s[j] - s[i]), rel=1e-3)
 
 
-@pytest.mark.parametrize("case", [0, 1, 2])
+@pytest.mark.parametrize("case", [0, pytest.param(1, marks=pytest.mark.slow),
+                                  pytest.param(2, marks=pytest.mark.slow)])
 def test_multi_segment_with_tip_wrench_matches_independent_bvp(case):
     robot = multi_segment_rod()
     model = TactModel(robot, step=0.5 * MM)

@@ -12,7 +12,7 @@ from tacter_ctrl.sections import NotchedTube, SpineRods, TubeSection, circular_s
 MM = 1e-3
 
 
-def quadrature(inside, half_width, n=3000):
+def quadrature(inside, half_width, n=2000):
     """Area, centroid (x, y) and central second moments of the set ``inside(x, y)``."""
     h = 2 * half_width / n
     g = -half_width + h * (np.arange(n) + 0.5)
@@ -86,7 +86,7 @@ def test_spine_rods_follow_the_paper_and_the_parallel_axis_theorem():
         return ((x**2 + (y - 0.725 * MM) ** 2 <= r * r)
                 | (x**2 + (y + 0.725 * MM) ** 2 <= r * r))
 
-    area, _, _, ixx, iyy = quadrature(inside, 0.85 * MM, n=4000)
+    area, _, _, ixx, iyy = quadrature(inside, 0.85 * MM, n=2500)
     assert off.area == pytest.approx(area, rel=SECTION_QUADRATURE_REL)
     assert off.i_xx == pytest.approx(ixx, rel=5 * SECTION_QUADRATURE_REL)
     assert off.i_yy == pytest.approx(iyy, rel=20 * SECTION_QUADRATURE_REL)  # tiny, pixelated

@@ -21,7 +21,8 @@ JACOBIAN_FD_REL = 1e-4
 #: is ~1e-4 relative; shear and extension are negligible with the stiff section used.
 LINEAR_BEAM_REL = 5e-4
 
-#: Section properties vs a 4000 x 4000 midpoint quadrature of the cross-section.
+#: Section properties vs a 2000 x 2000 (spine rods: 2500 x 2500) midpoint quadrature of the
+#: cross-section: its boundary error is O(1/n) of the area, a few 1e-4 here.
 SECTION_QUADRATURE_REL = 2e-3
 
 #: General TDCRs (large offsets, large deflections) vs the independent Rucker-Webster

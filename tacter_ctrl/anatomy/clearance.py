@@ -29,6 +29,7 @@ from tacter_ctrl.anatomy.sdf import (
     DEFAULT_SPACING,
     DistanceGrid,
     cached_grid,
+    inside_mesh,
 )
 from tacter_ctrl.errors import InputError
 
@@ -332,7 +333,7 @@ def _exact(s: Structure, p: np.ndarray, gradient: bool, band: float | None):
 
     sign = -1.0 if s.positive_inside else 1.0
     closest, dist, _ = trimesh.proximity.closest_point(s.mesh, p)
-    outside_sign = np.where(s.mesh.contains(p), -1.0, 1.0)
+    outside_sign = np.where(inside_mesh(s.vertices, s.faces, p), -1.0, 1.0)
     d = sign * outside_sign * dist
     if band is not None:
         d = np.clip(d, -band, band)

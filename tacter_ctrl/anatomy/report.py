@@ -22,7 +22,10 @@ def nearest_critical(scenario: Scenario, point: np.ndarray) -> tuple[str | None,
 
 def in_free_space(scenario: Scenario, point: np.ndarray) -> bool:
     """True when the point lies inside any free-space structure."""
-    return any(bool(s.mesh.contains(np.asarray(point, float)[None])[0])
+    from tacter_ctrl.anatomy.sdf import inside_mesh
+
+    p = np.asarray(point, float)[None]
+    return any(bool(inside_mesh(s.vertices, s.faces, p)[0])
                for s in scenario.with_role("free_space"))
 
 

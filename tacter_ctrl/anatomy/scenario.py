@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from tacter_ctrl.anatomy.errors import ScenarioError
+from tacter_ctrl.anatomy.sdf import inside_mesh as _inside_mesh
 from tacter_ctrl.yaml_io import Fields, check_color, check_vector, load_yaml_file
 
 ROLES = ("wall", "critical", "free_space", "target_region")
@@ -638,7 +639,7 @@ def _check_points(scenario: Scenario, bounds: np.ndarray, src: str) -> None:
                                 f"the scene (bounds {np.round(bounds * 1e3, 1).tolist()} mm): "
                                 "check its coordinates, convention and units")
         for s in crit:
-            if s.mesh.contains(p[None])[0]:
+            if _inside_mesh(s.vertices, s.faces, p[None])[0]:
                 raise ScenarioError(src, "targets" if label != "entry point" else "entry",
                                     f"{label} at {np.round(p * 1e3, 2).tolist()} mm lies inside "
                                     f"critical structure {s.name!r}: move it out")

@@ -59,8 +59,9 @@ def draw_slice(ax, scenario: Scenario, axis: int, value: float, lo=None, hi=None
     -------
     (i, j) : the anatomy axes drawn horizontally and vertically.
     """
-    import igl
     from matplotlib.patches import Patch
+
+    from tacter_ctrl.anatomy.sdf import inside_mesh
 
     keep = [a for a in range(3) if a != axis]
     b = np.asarray(scenario.bounds, float)
@@ -84,10 +85,9 @@ def draw_slice(ax, scenario: Scenario, axis: int, value: float, lo=None, hi=None
         near = np.all((P >= sb[0] - 1e-9) & (P <= sb[1] + 1e-9), axis=1)
         if not near.any():
             continue
-        w = np.zeros(len(P))
-        w[near] = igl.winding_number(np.asarray(s.vertices, float),
-                                     np.asarray(s.faces, np.int64), P[near])
-        m = (np.abs(w) > 0.5).reshape(len(v), len(u))
+        inside = np.zeros(len(P), bool)
+        inside[near] = inside_mesh(s.vertices, s.faces, P[near])
+        m = inside.reshape(len(v), len(u))
         if not m.any():
             continue
         a = FILL_ALPHA.get(s.role, 0.8)

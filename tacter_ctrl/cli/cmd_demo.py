@@ -24,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", default="tacter_demo", metavar="DIR",
                    help="report folder (default ./tacter_demo)")
     p.add_argument("--fast", action="store_true",
-                   help="short time limit and open loop (for tests and a quick look)")
+                   help="short time limit, open loop and a 5 ms simulation step (for tests "
+                   "and a quick look)")
     p.add_argument("--seed", type=int, default=1, help="OMPL seed (default 1)")
     p.set_defaults(func=run)
 
@@ -66,6 +67,7 @@ def run(args) -> int:
     say(f"scenario {DEFAULT_SCENARIO}, target {DEMO_TARGET} (behind the septum's edge for a "
         "straight robot: the robot has to bend)")
     print(outer_bend_note())
-    rc = plan_and_execute(ns, Path(args.output), say, open_loop=args.fast)
+    rc = plan_and_execute(ns, Path(args.output), say, open_loop=args.fast,
+                          sim_dt=5e-3 if args.fast else 1e-3)
     say(f"done; the report is in {Path(args.output).resolve()}")
     return rc

@@ -28,8 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 0) -> int:
-    """Plan, execute on a simulated rig, write the report; shared with ``tacter demo``."""
+def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 0,
+                     sim_dt: float = 1e-3) -> int:
+    """Plan, execute on a simulated rig (device step ``sim_dt``, s), write the report; shared
+    with ``tacter demo``."""
     from hardware.sim_rig import SimulatedRig
     from hardware.sim_tracker import SimulatedTracker
     from planners.report import write_report
@@ -62,7 +64,7 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
             last[0] = pct
             say(f"executing {f * 100:3.0f} %")
 
-    rig = SimulatedRig(robot, cfg, seed=sim_seed,
+    rig = SimulatedRig(robot, cfg, seed=sim_seed, dt=sim_dt,
                        initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
     with rig:
         tracker = None if open_loop else SimulatedTracker(rig, seed=sim_seed + 1)
