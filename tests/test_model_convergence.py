@@ -1,6 +1,6 @@
-"""Convergence over the whole TACTER range (issue 2): seeded loaded samples, 100 in the
+"""Convergence over the whole TACTER range (issue 2): seeded loaded samples, 50 in the
 default run and the acceptance sweep of 1000 under -m slow (same generator, same seed: the
-first 100 samples are the acceptance sweep's first 100)."""
+first 50 samples are the acceptance sweep's first 50)."""
 
 import math
 import time
