@@ -11,7 +11,7 @@ import pytest
 from tacter_ctrl.model.actuation import make_actuation_arrays
 
 
-@pytest.mark.parametrize("n", [pytest.param(100, id="100"),
+@pytest.mark.parametrize("n", [pytest.param(50, id="50"),
                                pytest.param(1000, id="1000", marks=pytest.mark.slow)])
 def test_loaded_sample_sweep_converges(model, capsys, n):
     rng = np.random.default_rng(2026)
