@@ -100,6 +100,18 @@ def shipped_fields(shipped_scenarios):
     return _Fields(shipped_scenarios)
 
 
+# ------------------------------------------------------------------------------ time limits
+#: Per-test limit of the slow tier, s (the default tier's is pyproject's ``timeout``, 120 s):
+#: the sweeps and the full studies take minutes on 2 cores, a hang still fails by name.
+SLOW_TIMEOUT_S = 1800
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.get_closest_marker("slow") and not item.get_closest_marker("timeout"):
+            item.add_marker(pytest.mark.timeout(SLOW_TIMEOUT_S))
+
+
 # ------------------------------------------------------------------------ slowest-test guard
 _DURATIONS: dict[str, float] = {}
 
