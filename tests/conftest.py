@@ -100,6 +100,30 @@ def shipped_fields(shipped_scenarios):
     return _Fields(shipped_scenarios)
 
 
+# ------------------------------------------------------------------------- cache warm-up
+def _whole_default_run(config) -> bool:
+    return (not hasattr(config, "workerinput") and _default_tier(config)
+            and not config.getoption("file_or_dir") and not config.getoption("keyword")
+            and not config.getoption("collectonly", False))
+
+
+def pytest_configure(config):
+    """A whole default run builds the shipped phantoms' distance grids first, on both cores,
+    one structure per task (``warm_cache``), before the test workers start: a cold cache then
+    costs one balanced set-up (printed) instead of workers waiting on each other's builds
+    inside whichever test touches a phantom first."""
+    if not _whole_default_run(config):
+        return
+    import time
+
+    from tacter_ctrl.anatomy import shipped_scenario
+    from tacter_ctrl.anatomy.clearance import warm_cache
+
+    t0 = time.perf_counter()
+    secs = warm_cache([shipped_scenario(n) for n in SHIPPED], workers=2)
+    config._tacter_warm = (time.perf_counter() - t0, sum(secs.values()), len(secs))
+
+
 # ------------------------------------------------------------------------------ time limits
 #: Per-test limit of the slow tier, s (the default tier's is pyproject's ``timeout``, 120 s):
 #: the sweeps and the full studies take minutes on 2 cores, a hang still fails by name.
@@ -138,6 +162,11 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    warm = getattr(config, "_tacter_warm", None)
+    if warm:
+        terminalreporter.write_line(
+            f"distance-grid cache warm-up: {warm[2]} grids of the shipped phantoms in "
+            f"{warm[0]:.1f} s wall ({warm[1]:.1f} s of build on 2 processes)")
     slowest = getattr(config, "_tacter_slowest", None)
     if slowest:
         node, worst = slowest

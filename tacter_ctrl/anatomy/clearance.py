@@ -166,17 +166,13 @@ class ClearanceField:
             Only build grids for these roles (others use the exact fallback).
         """
         grids, secs, hits = {}, {}, {}
-        region = scenario.clearance_region
+        boxes = cls.grid_boxes(scenario, spacing=spacing, band=band, roles=roles)
         for s in scenario.structures:
-            if roles is not None and s.role not in roles:
+            box = boxes[s.name]
+            if box is None:
                 grids[s.name] = None
                 continue
-            pad = FREE_SPACE_PAD if s.positive_inside else band
-            lo = np.maximum(s.bounds[0] - pad, region[0])
-            hi = np.minimum(s.bounds[1] + pad, region[1])
-            if np.any(hi - lo < 2 * spacing):
-                grids[s.name] = None
-                continue
+            lo, hi = box
             t0 = time.perf_counter()
             grid, hit = cached_grid(s.name, s.vertices, s.faces, s.content_hash, lo, hi,
                                     positive_inside=s.positive_inside, spacing=spacing,
@@ -185,6 +181,24 @@ class ClearanceField:
             hits[s.name] = hit
             grids[s.name] = grid
         return cls(scenario, grids, band, spacing, secs, hits)
+
+    @staticmethod
+    def grid_boxes(scenario: Scenario, *, spacing: float = DEFAULT_SPACING,
+                   band: float = DEFAULT_BAND, roles=None) -> dict:
+        """name -> (lo (3,), hi (3,)) m, the box each structure's grid covers, or None for a
+        structure without a grid (role not wanted, or outside the clearance region): the
+        jobs :meth:`build` runs, for callers that build them in parallel into the cache."""
+        region = scenario.clearance_region
+        out: dict = {}
+        for s in scenario.structures:
+            if roles is not None and s.role not in roles:
+                out[s.name] = None
+                continue
+            pad = FREE_SPACE_PAD if s.positive_inside else band
+            lo = np.maximum(s.bounds[0] - pad, region[0])
+            hi = np.minimum(s.bounds[1] + pad, region[1])
+            out[s.name] = None if np.any(hi - lo < 2 * spacing) else (lo, hi)
+        return out
 
     # ---------------------------------------------------------------------- per structure
     def grid(self, name: str) -> DistanceGrid | None:
@@ -540,3 +554,54 @@ def role_minima(approaches: dict[str, Approach], free: Approach | None) -> dict[
         if a.role not in out or a.gap < out[a.role].gap:
             out[a.role] = a
     return out
+
+
+# ------------------------------------------------------------------ parallel cache warm-up
+_WARM_SCENARIOS: dict = {}
+
+
+def _warm_one(job: tuple[str, str, float, float]) -> tuple[str, str, float, bool]:
+    """Build one structure's grid into the cache (a pool worker's task)."""
+    from tacter_ctrl.anatomy.scenario import load_scenario
+
+    path, name, spacing, band = job
+    sc = _WARM_SCENARIOS.get(path)
+    if sc is None:
+        sc = _WARM_SCENARIOS[path] = load_scenario(path)
+    s = sc.structure(name)
+    lo, hi = ClearanceField.grid_boxes(sc, spacing=spacing, band=band)[name]
+    t0 = time.perf_counter()
+    _, hit = cached_grid(s.name, s.vertices, s.faces, s.content_hash, lo, hi,
+                         positive_inside=s.positive_inside, spacing=spacing, band=band)
+    return path, name, time.perf_counter() - t0, hit
+
+
+def warm_cache(scenario_paths, *, workers: int = 2, spacing: float = DEFAULT_SPACING,
+               band: float = DEFAULT_BAND) -> dict:
+    """Build every distance grid of the scenarios into the on-disk cache, one structure per
+    task on ``workers`` processes, largest first (so that later :meth:`ClearanceField.build`
+    calls only load). Returns {(path, structure): seconds}.
+
+    Parameters
+    ----------
+    scenario_paths : iterable of str or Path
+    workers : int — processes (1: in this process).
+    """
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    from tacter_ctrl.anatomy.scenario import load_scenario
+
+    jobs = []
+    for p in dict.fromkeys(str(x) for x in scenario_paths):
+        sc = load_scenario(p)
+        for name, box in ClearanceField.grid_boxes(sc, spacing=spacing, band=band).items():
+            if box is not None:
+                jobs.append((float(np.prod(box[1] - box[0])), (p, name, spacing, band)))
+    jobs = [j for _, j in sorted(jobs, key=lambda t: -t[0])]
+    if workers <= 1:
+        done = [_warm_one(j) for j in jobs]
+    else:
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as ex:
+            done = list(ex.map(_warm_one, jobs))
+    return {(p, n): sec for p, n, sec, _ in done}
