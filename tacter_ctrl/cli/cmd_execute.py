@@ -1,4 +1,5 @@
-"""``tacter execute plan.json [--rig sim] [--closed-loop]``: run a plan, report the tip error."""
+"""``tacter execute plan.json [--rig sim|serial:PORT] [--tracker SPEC] [--closed-loop]``: run a
+plan, report the tip error."""
 
 from __future__ import annotations
 
@@ -15,13 +16,18 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "closed on the EM-tracked tip; report final, mean and max tip error "
                        "against the plan (mm).")
     p.add_argument("plan", help="plan file (JSON, from tacter plan)")
-    p.add_argument("--rig", default="sim", choices=["sim"],
-                   help="rig: 'sim' (simulated rig with a perturbed true robot)")
+    p.add_argument("--rig", default="sim",
+                   help="rig: 'sim' (simulated rig with a perturbed true robot, default) or "
+                        "'serial:PORT'")
+    p.add_argument("--tracker", default=None,
+                   help="tracker: sim | none | ndi[:PORT] | igtl:HOST:PORT (default: sim with "
+                        "--rig sim, ndi with a serial rig)")
     p.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None,
                    help="close the loop on the EM tracker (default when a tracker is present)")
     p.add_argument("--open-loop", dest="closed_loop", action="store_false",
                    help="run the plan's feed-forward only")
-    p.add_argument("--no-tracker", action="store_true", help="run without the EM tracker")
+    p.add_argument("--no-tracker", action="store_true",
+                   help="run without the EM tracker (same as --tracker none)")
     p.add_argument("--robot", help="robot file (default: the plan's)")
     p.add_argument("--seed", type=int, default=0, help="simulation seed")
     p.add_argument("--log", help="telemetry log (.mcap)")
@@ -30,37 +36,41 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args) -> int:
+    from pathlib import Path
+
+    from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
     from hardware.rig_config import rig_config
-    from hardware.sim_rig import SimulatedRig
-    from hardware.sim_tracker import SimulatedTracker
     from planners.plan_file import load_plan
     from tacter_ctrl.control.executor import execute_plan, plan_axis_targets
     from tacter_ctrl.model import TactModel
     from tacter_ctrl.robot_file import load_robot
 
+    if args.no_tracker and args.tracker not in (None, "none"):
+        raise InputError(f"--no-tracker and --tracker {args.tracker}: choose one")
+    # bad specs fail before the plan is read or anything connects
+    _, tracker_spec = check_specs(args.rig, "none" if args.no_tracker else
+                                  (args.tracker or default_tracker_spec(args.rig)))
     plan = load_plan(args.plan)
     if not plan.success or plan.trajectory is None:
         raise InputError(f"{args.plan}: the plan did not succeed ({plan.reason}); nothing to "
                          "execute")
-    from pathlib import Path
-
     robot_path = args.robot or (plan.robot_file if plan.robot_file and
                                 Path(plan.robot_file).exists() else None)
     robot = load_robot(robot_path)
     model = TactModel(robot)
     cfg = rig_config(robot)
     start, _ = plan_axis_targets(plan.trajectory, cfg)
-    if args.closed_loop and args.no_tracker:
-        raise InputError("--closed-loop needs the tracker; drop --no-tracker")
+    if args.closed_loop and tracker_spec.kind == "none":
+        raise InputError("--closed-loop needs the tracker; drop --no-tracker / --tracker none")
 
     def progress(f):
         if sys.stderr.isatty():
             print(f"\rexecuting {f * 100:5.1f} %", end="", file=sys.stderr, flush=True)
 
-    rig = SimulatedRig(robot, cfg, seed=args.seed, log=args.log,
-                       initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
+    rig = make_rig(args.rig, robot, cfg, seed=args.seed, log=args.log,
+                   initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
     with rig:
-        tracker = None if args.no_tracker else SimulatedTracker(rig, seed=args.seed + 1)
+        tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1)
         if tracker is not None:
             tracker.connect()
         try:

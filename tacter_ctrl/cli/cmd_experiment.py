@@ -16,7 +16,8 @@ def register(subparsers) -> None:
     p.add_argument("--protocol", default="paper13", help="protocol name (default paper13)")
     p.add_argument("--rig", default="sim", help="'sim' (default) or 'serial:PORT'")
     p.add_argument("--tracker", default=None,
-                   help="'sim' (default with --rig sim) or 'ndi[:PORT]' (NDI Aurora)")
+                   help="sim | ndi[:PORT] | igtl:HOST:PORT (default: sim with --rig sim, ndi "
+                        "with a serial rig)")
     p.add_argument("--registration", default=None,
                    help="JSON file with a 4x4 'tracker_to_base' matrix (m) from your "
                         "field-generator registration (default identity)")
@@ -82,39 +83,23 @@ def run(args) -> int:
         except (OSError, ValueError, KeyError) as exc:
             raise InputError(f"--registration {args.registration}: needs a JSON object with "
                              f"a 4x4 'tracker_to_base' matrix ({exc})") from None
-    if args.rig == "sim":
-        from hardware.sim_rig import SimulatedRig
-        from hardware.sim_tracker import SimulatedTracker
+    from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
+
+    rig_spec, tracker_spec = check_specs(args.rig, args.tracker or default_tracker_spec(args.rig))
+    sim = None
+    if rig_spec.kind == "sim":
+        from hardware.sim_device import DEFAULT_SENSOR_ERRORS, SensorErrors
 
         if not args.sim_dt_ms > 0:
             raise InputError("--sim-dt-ms must be > 0")
-        from hardware.sim_device import DEFAULT_SENSOR_ERRORS, SensorErrors
-
         errs = SensorErrors(0.0, 0.0) if args.sim_ideal_sensors else DEFAULT_SENSOR_ERRORS
-        rig = SimulatedRig(robot, seed=args.seed, dt=args.sim_dt_ms * 1e-3, log=log,
-                           sensor_errors=errs)
-
-        def make_tracker(r):
-            if args.tracker not in (None, "sim"):
-                raise InputError("--rig sim uses the simulated tracker (--tracker sim)")
-            return SimulatedTracker(r, seed=args.seed + 1)
-    elif args.rig.startswith("serial:"):
-        from hardware.serial_rig import SerialRig
-
-        rig = SerialRig(args.rig.split(":", 1)[1], robot, log=log)
-
-        def make_tracker(r):
-            from hardware.ndi import AuroraTracker
-
-            spec = args.tracker or "ndi"
-            if not spec.startswith("ndi"):
-                raise InputError("--rig serial:PORT needs --tracker ndi[:PORT]")
-            port = spec.split(":", 1)[1] if ":" in spec else None
-            return AuroraTracker(port)
-    else:
-        raise InputError(f"--rig {args.rig!r}: use 'sim' or 'serial:PORT'")
+        sim = {"dt": args.sim_dt_ms * 1e-3, "sensor_errors": errs}
+    rig = make_rig(rig_spec, robot, seed=args.seed, log=log, sim=sim)
     with rig:
-        tracker = make_tracker(rig)
+        tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1)
+        if tracker is None:
+            raise InputError("the protocol records the tracked tip: --tracker none cannot run "
+                             "it")
         with tracker:
             res = run_protocol(rig, tracker, robot, proto, log, progress=_progress,
                                tracker_to_base=reg)

@@ -27,7 +27,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "scenario's anatomy, input timeout -> hold.")
     p.add_argument("--scenario", help="scenario file (YAML; anatomy for the virtual fixture) "
                                       "or a shipped phantom's name (typical, narrow, deviated)")
-    p.add_argument("--rig", default="sim", choices=["sim"], help="rig (simulated)")
+    p.add_argument("--rig", default="sim", help="rig: sim (default) | serial:PORT")
+    p.add_argument("--tracker", default=None,
+                   help="tracker: sim | ndi[:PORT] | igtl:HOST:PORT (default: sim with --rig "
+                        "sim, ndi with a serial rig); teleop is closed loop and needs one")
     p.add_argument("--input", default="keyboard",
                    help="'keyboard' (terminal UI) or 'script:FILE' (JSON velocity segments)")
     p.add_argument("--frame", default="base", choices=["base", "camera"],
@@ -84,9 +87,8 @@ def status_lines(st, width: int = 100) -> list[str]:
 
 
 def run(args) -> int:
+    from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
     from hardware.rig_config import rig_config
-    from hardware.sim_rig import SimulatedRig
-    from hardware.sim_tracker import SimulatedTracker
     from tacter_ctrl.control.teleop import (
         KeyboardInput,
         ScriptedInput,
@@ -96,6 +98,10 @@ def run(args) -> int:
     from tacter_ctrl.model import TactModel
     from tacter_ctrl.robot_file import load_robot
 
+    rig_spec, tracker_spec = check_specs(args.rig, args.tracker or default_tracker_spec(args.rig))
+    if tracker_spec.kind == "none":
+        raise InputError("teleop closes the loop on the tracked tip: --tracker none cannot run "
+                         "it; use sim (simulated rig), ndi[:PORT] or igtl:HOST:PORT")
     scenario = None
     if args.scenario:
         from tacter_ctrl.anatomy import load_scenario
@@ -127,8 +133,8 @@ def run(args) -> int:
         pose = None if scenario is None else scenario.entry.base_pose(0.0, 0.0)
         bridge = IGTLBridge(host, port, anatomy_T_base=pose).connect()
     opts = TeleopOptions(input_timeout=args.timeout)
-    with SimulatedRig(robot, cfg, seed=args.seed, initial_positions=start) as rig, \
-            SimulatedTracker(rig, seed=args.seed + 1) as tracker:
+    with make_rig(rig_spec, robot, cfg, seed=args.seed, initial_positions=start) as rig, \
+            make_tracker(tracker_spec, rig, seed=args.seed + 1) as tracker:
         session = TeleopSession(rig, model, tracker, scenario, source, opts, bridge=bridge)
         try:
             if keyboard or args.ui:

@@ -1,0 +1,25 @@
+"""Declared capabilities of rigs beyond :class:`hardware.interfaces.Rig` (typing protocols).
+
+Code that can use an optional capability tests for the protocol (``isinstance(rig,
+KnowsTrueTip)``) instead of probing attribute names, so the capability is written down once
+and a type checker sees it.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["KnowsTrueTip"]
+
+
+@runtime_checkable
+class KnowsTrueTip(Protocol):
+    """A rig that can tell its true tip (the simulated rig; the emulator behind a serial rig
+    could too): scoring then uses the truth rather than the tracker."""
+
+    def true_tip_pose(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Ground-truth tip at rig time ``t`` (default now): position (3,) m and rotation
+        (3, 3), in the rig's base frame."""
+        ...
