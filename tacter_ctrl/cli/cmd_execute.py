@@ -33,6 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log", help="telemetry log (.mcap)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=run)
+    from tacter_ctrl.cli.args import allow_negative_vectors
+
+    allow_negative_vectors(p)       # negative values and vectors as they are (-5, -0.1,0,0)
 
 
 def run(args) -> int:

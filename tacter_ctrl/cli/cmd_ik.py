@@ -22,6 +22,8 @@ def _floats(text: str | None, flag: str, n: int):
 
 def register(subparsers) -> None:
     """Add the ``ik`` command."""
+    from tacter_ctrl.cli.args import allow_negative_vectors
+
     p = subparsers.add_parser(
         "ik", help="inverse kinematics: inputs that put the tip at a target",
         description="Find tensions, translations and base pose that put the tip at the target "
@@ -29,7 +31,8 @@ def register(subparsers) -> None:
         "0 when reachable, 1 when not.")
     p.add_argument("--robot", help="robot file (default: the shipped TACTER)")
     p.add_argument("--target", required=True, metavar="X,Y,Z",
-                   help="tip target, mm, base frame (write --target=-5,0,40 when X < 0)")
+                   help="tip target, mm, base frame (negative values as they are: "
+                        "--target -5,0,40)")
     p.add_argument("--direction", metavar="DX,DY,DZ", help="desired tip direction (base frame)")
     p.add_argument("--direction-weight", type=float, default=1.0, metavar="W",
                    help="weight of the direction against the redundancy cost (default 1)")
@@ -43,6 +46,24 @@ def register(subparsers) -> None:
     p.add_argument("--tip-force", metavar="FX,FY,FZ", help="tip force, N, base frame")
     p.add_argument("--json", action="store_true", help="print JSON instead of a summary")
     p.set_defaults(func=run)
+    allow_negative_vectors(p)
+
+
+def _insertion_bounds(robot, ins, free) -> tuple[float, float] | None:
+    """Base insertion bounds, m: ``--insertion-range``, else the rig's base-stage travel when
+    ``--free`` names base_insertion (a free input with a zero range would not move)."""
+    if ins is not None:
+        return ins[0] * 1e-3, ins[1] * 1e-3
+    if free is None or "base_insertion" not in free:
+        return None
+    from hardware.rig_config import rig_config
+
+    if robot.rig:
+        for ax in rig_config(robot).axes:
+            if ax.name == "base_insertion":
+                return ax.min, ax.max
+    raise InputError("--free base_insertion: give its range with --insertion-range LO,HI (mm); "
+                     "the robot file's rig has no base_insertion axis to take it from")
 
 
 def result_dict(robot, res) -> dict:
@@ -76,20 +97,28 @@ def result_dict(robot, res) -> dict:
 def run(args: argparse.Namespace) -> int:
     """Solve and print; returns 0 when the target is reachable, 1 otherwise."""
     import json
+    import sys
 
     import numpy as np
 
+    from tacter_ctrl.cli.args import units_hint
     from tacter_ctrl.ik import IKProblem, IKSolver
     from tacter_ctrl.model import TactModel
     from tacter_ctrl.robot_file import load_robot
 
     robot = load_robot(args.robot)
-    target = np.array(_floats(args.target, "--target", 3)) * 1e-3
+    target_mm = _floats(args.target, "--target", 3)
+    hint = units_hint(target_mm, "--target")
+    if hint:
+        print(hint, file=sys.stderr)
+    target = np.array(target_mm) * 1e-3
     direction = _floats(args.direction, "--direction", 3)
     bounds = {}
     ins = _floats(args.insertion_range, "--insertion-range", 2)
-    if ins is not None:
-        bounds["base_insertion"] = (ins[0] * 1e-3, ins[1] * 1e-3)
+    free = None if args.free is None else tuple(s.strip() for s in args.free.split(","))
+    ins_m = _insertion_bounds(robot, ins, free)
+    if ins_m is not None:
+        bounds["base_insertion"] = ins_m
     roll = _floats(args.roll_range, "--roll-range", 2)
     if roll is not None:
         bounds["base_roll"] = (math.radians(roll[0]), math.radians(roll[1]))

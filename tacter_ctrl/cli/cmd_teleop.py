@@ -47,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="start inner translation, mm (a straight robot cannot move sideways)")
     p.add_argument("--insertion", type=float, default=0.0, help="start base insertion, mm")
     p.set_defaults(func=run)
+    from tacter_ctrl.cli.args import allow_negative_vectors
+
+    allow_negative_vectors(p)       # negative values and vectors as they are (-5, -0.1,0,0)
 
 
 def _parse_igtl(s: str):

@@ -196,6 +196,12 @@ class IKSolver:
             warm_start = first.actuation
         if warm_start is not None:
             ws = self._warm(warm_start, layout, lo, hi)
+        if len(coords) < 3:
+            # fewer free inputs than tip coordinates: an exact solve (phase A, three
+            # equalities) is overdetermined (IPOPT refuses it, with a garbage iteration
+            # count); the closest point (phase B) is the answer, a success when it is exact
+            return self._closest(problem, layout, topo, self._seeds(problem, layout, lo, hi),
+                                 t0, iterations, starts, ws)
         # --- phase A from the warm start
         if ws is not None:
             out = self._run("A", problem, layout, topo, ws)
@@ -241,6 +247,22 @@ class IKSolver:
             if out.ok:
                 return self._finish(problem, layout, out, t0, iterations, starts)
         return self._finish(problem, layout, best_b, t0, iterations, starts, closest=True)
+
+    def _closest(self, problem, layout, topo, seeds, t0, iterations, starts, ws=None
+                 ) -> IKResult:
+        """Phase B only (closest reachable point), from the warm start and the seeds."""
+        best = None
+        starts_list = ([ws] if ws is not None else []) + [s for s, _ in
+                                                          seeds[: self.options.n_starts]]
+        for seed in starts_list:
+            out = self._run("B", problem, layout, topo, seed)
+            iterations += out.iterations
+            starts += 1
+            if best is None or out.error_mm < best.error_mm:
+                best = out
+            if best.error_mm * 1e-3 <= self.options.tol:
+                break
+        return self._finish(problem, layout, best, t0, iterations, starts, closest=True)
 
     # ------------------------------------------------------------------ helpers
     def _actuation(self, q: np.ndarray, layout: Layout, problem: IKProblem) -> Actuation:

@@ -1,0 +1,39 @@
+"""Argument helpers shared by the ``tacter`` commands (not a command: no ``cmd_`` prefix).
+
+* :func:`allow_negative_vectors`: ``--target -5,0,50`` parses (argparse otherwise takes
+  ``-5,0,50`` for an option and says "expected one argument"); every target in the shipped
+  RAS frame has a negative y, so this is the common case, not a corner.
+* :func:`units_hint`: a vector given in metres where mm are expected gets a hint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+
+#: a negative number or a comma-separated vector starting with one: -5, -0.1, -5,0,50, -1e-3,2
+NEGATIVE_VECTOR = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,[-+\d.eE]*)*$")
+
+
+def allow_negative_vectors(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Let ``parser`` take values such as ``-5,0,50`` and ``-0.1,0,0`` as arguments.
+
+    argparse treats an argument that starts with ``-`` as an option unless it matches the
+    parser's negative-number pattern (plain numbers only); this widens the pattern to
+    comma-separated vectors. The parser must have no option that looks like a negative
+    number (none of ours does).
+    """
+    parser._negative_number_matcher = NEGATIVE_VECTOR   # argparse's own hook (3.11-3.13)
+    return parser
+
+
+def units_hint(values_mm, flag: str) -> str | None:
+    """A hint when every component of a mm vector is below 1 mm in size (and not all zero):
+    most likely metres were given. None otherwise."""
+    vals = [float(v) for v in values_mm]
+    if not any(vals) or any(abs(v) >= 1.0 for v in vals):
+        return None
+    mm = ",".join(f"{v * 1e3:g}" for v in vals)
+    given = ",".join(f"{v:g}" for v in vals)
+    return (f"note: {flag} {given} is in mm, and every component is below 1 mm; if you meant "
+            f"metres, write {flag} {mm}")

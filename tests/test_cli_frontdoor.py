@@ -1,0 +1,78 @@
+"""The CLI as a new user tries it (issue 15): negative vectors, a target in metres by
+mistake, ``ik --free base_insertion``. Subprocesses with the exact input."""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from tacter_ctrl.cli.args import NEGATIVE_VECTOR, units_hint
+
+
+def tacter(*args, timeout=120):
+    env = {**os.environ, "TACTER_CODEGEN": "0"}
+    return subprocess.run([sys.executable, "-m", "tacter_ctrl.cli.main", *args],
+                          capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_ik_negative_target_parses():
+    r = tacter("ik", "--target", "-5,0,50", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["target_mm"] == [-5.0, 0.0, 50.0] and d["reachable"]
+    assert "Traceback" not in r.stderr
+
+
+def test_target_in_metres_gets_a_units_hint():
+    r = tacter("ik", "--target", "0.002,0,0.05")
+    assert r.returncode == 1                       # unreachable as given, not an error
+    assert "Traceback" not in r.stderr
+    assert "every component is below 1 mm" in r.stderr and "--target 2,0,50" in r.stderr
+
+
+@pytest.mark.parametrize("extra", [(), ("--insertion-range", "0,40")])
+def test_ik_free_base_insertion_is_sane_and_quiet(extra):
+    r = tacter("ik", "--target", "0,0,50", "--free", "base_insertion", *extra, "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["reachable"] and abs(d["base_insertion_mm"] - 20.0) < 1e-6
+    assert 0 < d["iterations"] < 1000 and d["starts"] >= 1
+    assert "CasADi" not in r.stderr and "WARNING" not in r.stderr, r.stderr
+
+
+def test_ik_two_free_base_axes_is_quiet_and_says_unreachable():
+    r = tacter("ik", "--target", "2,0,50", "--free", "base_insertion,base_roll", "--json")
+    assert r.returncode == 1
+    d = json.loads(r.stdout)
+    assert not d["reachable"] and abs(d["tip_error_mm"] - 2.0) < 1e-3
+    assert 0 <= d["iterations"] < 1000
+    assert "CasADi" not in r.stderr and "WARNING" not in r.stderr, r.stderr
+
+
+@pytest.mark.parametrize("text", ["-5,0,50", "-0.1,0,0", "-1e-3,2,3", "-5", "-.5,1"])
+def test_negative_vector_pattern_matches_vectors(text):
+    assert NEGATIVE_VECTOR.match(text)
+
+
+@pytest.mark.parametrize("text", ["-x", "--json", "-o", "-5a", "-,1"])
+def test_negative_vector_pattern_leaves_options(text):
+    assert not NEGATIVE_VECTOR.match(text)
+
+
+def test_execute_and_teleop_parsers_take_negative_values():
+    from tacter_ctrl.cli.main import build_parser
+
+    p = build_parser()
+    a = p.parse_args(["teleop", "--insertion", "-5", "--translation", "-0.5"])
+    assert a.insertion == -5.0 and a.translation == -0.5
+    a = p.parse_args(["execute", "plan.json", "--seed", "-1", "--json"])
+    assert a.seed == -1 and a.json
+
+
+def test_units_hint_only_for_all_small_components():
+    assert units_hint((0.002, 0, 0.05), "--target")
+    assert units_hint((0, 0, 0), "--target") is None
+    assert units_hint((-5, 0, 50), "--target") is None
+    assert units_hint((0.5, 0.2, 1.0), "--target") is None
