@@ -192,7 +192,7 @@ def make_rig(spec: str | RigSpec, robot, cfg=None, *, seed: int = 0, log=None,
         return SimulatedRig(robot, cfg, seed=seed, log=log, **kw)
     from hardware.serial_rig import SerialRig
 
-    return SerialRig(rs.port, robot, cfg, log=log, **dict(serial or {}))
+    return SerialRig(str(rs.port), robot, cfg, log=log, **dict(serial or {}))
 
 
 def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None,
@@ -239,9 +239,10 @@ def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None
                             "simulated rig's tip: use --tracker sim (or none)")
         from hardware.ndi import AuroraTracker
 
-        return AuroraTracker(ts.port, log=log, **dict(ndi or {}))
+        port = None if ts.port is None else str(ts.port)
+        return AuroraTracker(port, log=log, **dict(ndi or {}))
     try:
-        from hardware.igtl_tracker import IGTLTracker  # type: ignore[import-not-found]
+        from hardware.igtl_tracker import IGTLTracker
     except ImportError:
         raise SpecError(f"tracker {str(ts)!r}: the OpenIGTLink tracker is not available yet "
                         "in this build (issue 13); use sim, none or ndi[:PORT]") from None

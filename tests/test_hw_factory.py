@@ -94,9 +94,9 @@ def test_serial_rig_is_built_not_connected(robot, rig_cfg):
     from hardware.capabilities import KnowsTrueTip
     from hardware.serial_rig import SerialRig
 
-    rig = make_rig("serial:/dev/does-not-exist", robot, serial={"baudrate": 115200})
+    rig = make_rig("serial:/dev/does-not-exist", robot, serial={"baudrate": 2_000_000})
     assert isinstance(rig, SerialRig) and rig.port == "/dev/does-not-exist"
-    assert rig.baudrate == 115200 and rig.cfg == rig_cfg
+    assert rig.baudrate == 2_000_000 and rig.cfg == rig_cfg
     assert not isinstance(rig, KnowsTrueTip)
     with pytest.raises(SpecError, match="true tip"):
         make_tracker("sim", rig)

@@ -20,6 +20,7 @@ PACKAGES = ("tacter_ctrl", "planners", "estimators", "hardware", "scenarios", "t
 #: docs/architecture.md, bottom to top; a group imports only groups of its rank or below
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("tacter_ctrl.fileio", "tacter_ctrl.errors", "scenarios"),
+    ("tacter_ctrl.yaml_io",),
     ("tacter_ctrl.robot", "tacter_ctrl.sections", "tacter_ctrl.robot_file"),
     ("tacter_ctrl.model",),
     ("tacter_ctrl.anatomy",),
@@ -37,14 +38,12 @@ RANK = {g: r for r, groups in enumerate(LAYERS) for g in groups}
 #: the layers that must never see the workflow or the CLI (issue 15's acceptance)
 LOWER = ("tacter_ctrl.model", "tacter_ctrl.anatomy", "tacter_ctrl.ik", "planners", "estimators",
          "hardware", "tacter_ctrl.robot", "tacter_ctrl.sections", "tacter_ctrl.robot_file",
-         "tacter_ctrl.fileio", "tacter_ctrl.errors", "tacter_ctrl.control",
+         "tacter_ctrl.fileio", "tacter_ctrl.errors", "tacter_ctrl.yaml_io", "tacter_ctrl.control",
          "tacter_ctrl.experiments")
 
 MAX_FUNCTION_LINES = 120
-#: "path:function" -> issue that splits it (owned by another change when this was written)
-KNOWN_LONG_FUNCTIONS = {
-    "hardware/rig_config.py:rig_config_from_dict": 15,
-}
+#: "path:function" -> issue that splits it (none left: add one only with its issue number)
+KNOWN_LONG_FUNCTIONS: dict[str, int] = {}
 
 
 def group(module: str) -> str | None:

@@ -30,7 +30,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -56,8 +56,8 @@ class RunSetup:
     setpoints run ahead of the plan; faults, notes : filled as the run goes.
     """
 
-    rig: object
-    tracker: object | None
+    rig: Any
+    tracker: Any
     opts: ExecutionOptions
     targets: np.ndarray
     t_plan: np.ndarray
@@ -220,9 +220,9 @@ class ClosedLoopPolicy:
         self.loop = ClosedLoop(s.rig, model, tracker, scenario=scenario, controller=controller,
                                estimator=estimator, control_rate=s.opts.control_rate)
         self.t_run = s.t_plan
-        self.sched = None
-        self.b_f = None
-        self.ir = None
+        self.sched: Any = None
+        self.b_f: np.ndarray | None = None
+        self.ir: int | None = None
 
     def prepare(self) -> None:
         """The start hold (:class:`StartHold`), then the run's clock and sample times."""
@@ -300,10 +300,10 @@ class StartHold:
         rig = self.s.rig
         self.ir = policy.ir
         self.roll0 = float(rig.read().positions[self.ir]) if self.ir is not None else 0.0
-        self.committed = None
-        self.roll_since = None
+        self.committed: float | None = None
+        self.roll_since: float | None = None
         self.err = float("nan")
-        self.b_f = None
+        self.b_f: np.ndarray | None = None
 
     def run(self) -> float:
         """Hold until settled; returns its length, s."""
@@ -346,7 +346,7 @@ class StartHold:
         """The roll stage at the start roll for ``hold_settle`` s, or the tip within
         ``hold_tolerance`` of the first sample (0.2 s after the stage got there)."""
         s, loop, opts = self.s, self.p.loop, self.s.opts
-        self.err = np.linalg.norm(loop.estimated_tip() - s.planned[0])
+        self.err = float(np.linalg.norm(loop.estimated_tip() - s.planned[0]))
         at_roll = self.p.sched is None or abs(
             s.rig.read().positions[self.ir] - loop.command[self.ir]) < 0.025
         if not at_roll:

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from tacter_ctrl.errors import InputError
+from tacter_ctrl.errors import InputError, SolverError
 from tacter_ctrl.ik.problem import IKProblem, Layout, resolve, tendon_pairs
 from tacter_ctrl.ik.result import IKResult
 from tacter_ctrl.model import TactModel
@@ -262,6 +262,8 @@ class IKSolver:
                 best = out
             if best.error_mm * 1e-3 <= self.options.tol:
                 break
+        if best is None:
+            raise SolverError("IK: no start to solve from (empty seed table)")
         return self._finish(problem, layout, best, t0, iterations, starts, closest=True)
 
     # ------------------------------------------------------------------ helpers
