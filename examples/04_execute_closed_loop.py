@@ -24,7 +24,8 @@ else:
 
 sc = tc.load_scenario("typical")
 plan = tc.plan_to(sc, target, time_limit=1.0 if FAST else 5.0)
-ex = tc.execute(plan, rig="sim", closed_loop=not FAST)
+ex = tc.execute(plan, rig="sim", closed_loop=not FAST,
+                rig_options={"dt": 5e-3} if FAST else None)     # fast: a coarser rig step
 report = tc.report(plan, ex)
 fig = report.plot()
 

@@ -6,7 +6,7 @@ factory the CLI uses. Then we fit the model's parameters to the log and compare 
 tip errors of the nominal and the calibrated model (the table is in mm).
 
     python examples/06_calibrate_from_log.py          # the paper's 12 configurations
-    python examples/06_calibrate_from_log.py --fast   # 3 configurations, 3 steps (tests)
+    python examples/06_calibrate_from_log.py --fast   # 2 configurations, loading only (tests)
 """
 
 from _common import FAST, out_dir
@@ -21,7 +21,7 @@ from tacter_ctrl.experiments.runner import run_protocol
 robot = tc.load_robot()
 proto = get_protocol("paper13")
 if FAST:
-    proto = proto.only(["OS-IF-R", "OB-IH-L", "OB-IF-R"]).with_options(steps=3)
+    proto = proto.only(["OS-IF-L", "OB-IH-R"]).with_options(unload=False)
 log = out_dir("calibrate") / "experiment.mcap"
 
 # -- record: the protocol on the simulated rig (10 ms steps, sensors as calibrated)
@@ -34,7 +34,7 @@ print(f"recorded {len(run.steps)} poses of {len(proto.configurations)} configura
 
 # -- calibrate from the log; hold out one configuration to judge the fit
 rec = load_recording(log, robot)
-held_out = ("OB-IF-R",) if FAST else ("OS-IN-L", "OS-IH-R", "OS-IF-L", "OB-IN-R", "OB-IH-L",
+held_out = ("OB-IH-R",) if FAST else ("OS-IN-L", "OS-IH-R", "OS-IF-L", "OB-IN-R", "OB-IH-L",
                                       "OB-IF-R")
 res = calibrate([rec], robot, options=CalibrationOptions(holdout=held_out))
 print(format_parameters(res))

@@ -191,7 +191,8 @@ def _scenario_for(plan, scenario):
 
 def execute(plan, *, rig: Any = "sim", tracker: Any = None, closed_loop: bool | None = None,
             robot=None, scenario=None, seed: int = 0, log: str | Path | None = None,
-            progress: Callable[[float], None] | None = None, options=None):
+            progress: Callable[[float], None] | None = None, options=None,
+            rig_options: dict | None = None):
     """Run a plan on a rig, open loop or closed on the tracked tip.
 
     Parameters
@@ -211,6 +212,9 @@ def execute(plan, *, rig: Any = "sim", tracker: Any = None, closed_loop: bool | 
     log : telemetry log (.mcap) of a rig built here, or None.
     progress : callable(fraction 0..1) or None.
     options : :class:`~tacter_ctrl.control.executor.ExecutionOptions` or None.
+    rig_options : extra keyword arguments of a rig built here (simulated: ``dt`` s,
+        ``sensor_errors``, ...; serial: ``baudrate``, timeouts in s), see
+        :func:`hardware.factory.make_rig`.
 
     Returns
     -------
@@ -251,10 +255,10 @@ def execute(plan, *, rig: Any = "sim", tracker: Any = None, closed_loop: bool | 
                 with trk:
                     return execute_plan(plan, rig, model, tracker=trk, **kw)
         return execute_plan(plan, rig, model, tracker=trk, **kw)
-    return _execute_on_spec(plan, rig, tracker, robot, model, seed, log, kw)
+    return _execute_on_spec(plan, rig, tracker, robot, model, seed, log, kw, rig_options)
 
 
-def _execute_on_spec(plan, rig_spec, tracker_spec, robot, model, seed, log, kw):
+def _execute_on_spec(plan, rig_spec, tracker_spec, robot, model, seed, log, kw, rig_options):
     from hardware.rig_config import rig_config
     from tacter_ctrl.control.executor import execute_plan, plan_axis_targets
 
@@ -262,7 +266,8 @@ def _execute_on_spec(plan, rig_spec, tracker_spec, robot, model, seed, log, kw):
     cfg = rig_config(robot)
     start, _ = plan_axis_targets(plan.trajectory, cfg)
     r = make_rig(rs, robot, cfg, seed=seed, log=log,
-                 initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
+                 initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)),
+                 sim=rig_options, serial=rig_options)
     with r:
         trk = make_tracker(ts, r, seed=seed + 1)
         if trk is None:
@@ -380,7 +385,7 @@ def report(plan, execution=None) -> RunReport:
 def run(scenario, target, *, rig: Any = "sim", tracker: Any = None,
         closed_loop: bool | None = None, folder: str | Path | None = None,
         planner: str | None = None, seed: int = 1, time_limit: float | None = None,
-        tolerance: float = 0.5e-3, sim_seed: int = 0,
+        tolerance: float = 0.5e-3, sim_seed: int = 0, rig_options: dict | None = None,
         progress: Callable[[str], None] | None = None) -> RunReport:
     """Plan to a target, execute the plan (when one was found), and report.
 
@@ -388,7 +393,7 @@ def run(scenario, target, *, rig: Any = "sim", tracker: Any = None,
     ----------
     scenario, target, planner, seed, time_limit, tolerance : as :func:`plan_to` (SI: target
         in m, tolerance m, time limit s).
-    rig, tracker, closed_loop : as :func:`execute`; ``sim_seed`` is its ``seed``.
+    rig, tracker, closed_loop, rig_options : as :func:`execute`; ``sim_seed`` is its ``seed``.
     folder : write the report folder there (None: do not write).
     progress : callable(str) or None.
 
@@ -404,7 +409,7 @@ def run(scenario, target, *, rig: Any = "sim", tracker: Any = None,
     if result.success:
         say(f"executing ({result.plan.trajectory.duration:.1f} s of plan)")
         ex = execute(result.plan, rig=rig, tracker=tracker, closed_loop=closed_loop,
-                     seed=sim_seed, scenario=problem.scenario)
+                     seed=sim_seed, scenario=problem.scenario, rig_options=rig_options)
     rep = RunReport(plan=result.plan, execution=ex, plan_result=result, problem=problem)
     if folder is not None:
         say("writing the report")
