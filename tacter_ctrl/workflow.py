@@ -86,16 +86,29 @@ def load_scenario(scenario: str | Path | None = None):
     return _load(scenario_path(scenario))
 
 
+def _check_rig_block(robot) -> None:
+    from hardware.rig_config import rig_config
+
+    rig_config(robot)
+
+
 def load_robot(path: str | Path | None = None):
-    """Load and validate a robot file (default: the shipped TACTER); SI inside.
+    """Load and validate a robot file (default: the shipped TACTER), its ``rig:`` block
+    included (as every CLI command does); SI inside.
 
     Returns
     -------
     tacter_ctrl.robot.Robot
+
+    Raises
+    ------
+    RobotFileError, RigConfigError : a bad file or field (the message names it).
     """
     from tacter_ctrl.robot_file import load_robot as _load
+    from tacter_ctrl.robot_file import rig_checks
 
-    return _load(path)
+    with rig_checks(_check_rig_block):
+        return _load(path)
 
 
 # ------------------------------------------------------------------------------ planning

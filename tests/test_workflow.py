@@ -81,7 +81,17 @@ def test_import_is_cheap_and_tacter_alias():
         tc.not_a_name  # noqa: B018
 
 
-def test_front_door_errors_name_the_problem():
+def test_front_door_errors_name_the_problem(tmp_path):
+    import yaml
+
+    from tacter_ctrl.robot_file import default_robot_path
+
+    doc = yaml.safe_load(default_robot_path().read_text())
+    doc["rig"]["gear_ration"] = doc["rig"].pop("gear_ratio")       # a misspelled rig key
+    bad = tmp_path / "robot.yaml"
+    bad.write_text(yaml.safe_dump(doc))
+    with pytest.raises(tc.TacterError, match="gear_ratio|gear_ration"):
+        tc.load_robot(bad)
     with pytest.raises(InputError, match="not a shipped scenario.*typical"):
         tc.load_scenario("nowhere")
     with pytest.raises(InputError, match=r"shape \(3,\)"):
