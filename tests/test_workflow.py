@@ -19,10 +19,13 @@ def _near_target(sc, depth_m=36e-3):
     return pose[:3, 3] + depth_m * pose[:3, 2]
 
 
+@pytest.mark.integration
 def test_notebook_flow_open_loop(tmp_path):
+    """The five lines end to end (a short plan, open loop, a 5 ms rig step: the default run's
+    version; closed loop to the sphenoid ostium is the slow test below)."""
     sc = tc.load_scenario("typical")
     plan = tc.plan_to(sc, _near_target(sc), time_limit=1.0)
-    ex = tc.execute(plan, rig="sim", closed_loop=False)
+    ex = tc.execute(plan, rig="sim", closed_loop=False, rig_options={"dt": 5e-3})
     rep = tc.report(plan, ex)
     fig = rep.plot()
     assert plan.success and ex.completed and not ex.closed_loop and rep.success
@@ -30,6 +33,7 @@ def test_notebook_flow_open_loop(tmp_path):
     # the execution is reported in the scenario's anatomy frame, as the plan
     np.testing.assert_allclose(ex.tip_planned, plan.trajectory.tip)
     assert np.isfinite(ex.errors).all() and ex.truth == "true tip"
+    assert ex.ticks > 0 and len(ex.t) == len(plan.trajectory.t)
     files = rep.write(tmp_path / "report")
     doc = json.loads((tmp_path / "report" / "report.json").read_text())
     assert doc["execution"] == json.loads(json.dumps(rep.to_json()["execution"]))
