@@ -64,5 +64,11 @@ class TrackerError(HardwareError):
     """A tracker that cannot be started or read (missing library, ROM file, port)."""
 
 
+class TrackerFault(TrackerError, RigFault):
+    """A running tracker failed (link lost, receiver thread error, silent link): latched by
+    the tracker and raised by every later ``read()``. It is a :class:`RigFault` too, so a run
+    engine that holds on rig faults holds on it. ``close()`` and ``connect()`` again."""
+
+
 class TelemetryError(HardwareError):
     """A telemetry log that cannot be written or read."""
