@@ -7,19 +7,227 @@ in real time, so that :class:`hardware.serial_rig.SerialRig` is exercised byte f
 The device clock follows the wall clock (``time.monotonic``); the simulation steps in ``dt``
 and streams one FRAME per ``1 / frame_rate`` of device time. When the host does not read, the
 pty buffer fills and frames are dropped (counted), never blocking the device loop.
+
+The emulator also serves the rest of the bench (:class:`TrackerServer`, ``--tracker-port``):
+the true robot's tip seen by a simulated EM tracker (:class:`~hardware.sim_tracker.
+SimulatedTracker`: 40 Hz, noise, latency, dropouts) as an OpenIGTLink server on 127.0.0.1,
+PLUS-style: TRANSFORM ``TipToTracker`` in the tracker's own frame (an unknown rigid transform
+from the robot base, :func:`tracker_pose`), translation in mm, header timestamp = the sample's
+wall-clock time. A second TRANSFORM, ``TrueTipToBase``, carries the noiseless true tip in the
+base frame at the same time stamp (every sample, dropouts included), so tests and benchmarks
+measure errors against the truth.
 """
 
 from __future__ import annotations
 
+import collections
 import errno
+import json
 import os
 import select
+import socket
 import time
 import tty
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
 
 from hardware import protocol
 from hardware.protocol import AckStatus, MsgType, StreamDecoder
 from hardware.sim_device import SimDevice
+from hardware.sim_tracker import SimulatedTracker, TrackerOptions
+
+#: TRANSFORM device names served by :class:`TrackerServer`.
+TIP_DEVICE = "TipToTracker"
+TRUTH_DEVICE = "TrueTipToBase"
+#: A client whose unsent bytes exceed this is dropped (it stopped reading).
+CLIENT_BACKLOG_BYTES = 1 << 20
+
+
+def _rotation_from_seed(rng: np.random.Generator) -> np.ndarray:
+    q = rng.standard_normal(4)
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def tracker_pose(seed: int = 0, path: str | Path | None = None) -> np.ndarray:
+    """The hidden tracker <- base transform, (4, 4), translation in m.
+
+    From ``path`` (JSON ``{"tracker_from_base_mm": 4x4}``, a rigid matrix in mm) or else drawn
+    from ``seed``: a uniform random rotation and a field-generator offset of 50-250 mm (an
+    Aurora's working volume), so a registration has something to find.
+    """
+    if path is not None:
+        from hardware.registration import check_rigid
+        try:
+            data = json.loads(Path(path).read_text())
+            M = np.array(data["tracker_from_base_mm"], dtype=float)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ValueError(f"{path}: tracker transform: need JSON with a 4x4 "
+                             f"'tracker_from_base_mm' ({type(exc).__name__}: {exc})") from None
+        check_rigid(M, f"{path}: tracker_from_base_mm")
+        M = M.copy()
+        M[:3, 3] *= 1e-3
+        return M
+    rng = np.random.default_rng([seed, 7219])
+    M = np.eye(4)
+    M[:3, :3] = _rotation_from_seed(rng)
+    d = rng.standard_normal(3)
+    M[:3, 3] = d / np.linalg.norm(d) * rng.uniform(0.05, 0.25)
+    return M
+
+
+class _DeviceTruth:
+    """What :class:`SimulatedTracker` needs of a rig, from a :class:`SimDevice`: its clock and
+    the true tip at a past device time (a 2 s history of the plant state, solved lazily)."""
+
+    connected = True
+
+    def __init__(self, device: SimDevice, history_s: float = 2.0):
+        self.d = device
+        self._hist: collections.deque = collections.deque(maxlen=int(history_s / device.dt)
+                                                          + 1)
+        self._cache: dict = {}
+        self.record()
+
+    def now(self) -> float:
+        return self.d.t
+
+    def record(self) -> None:
+        d = self.d
+        trans = {d.cfg.axes[i].target: float(d.x[i]) for i in d.translation_axes}
+        self._hist.append((d.t, d.T_robot.copy(), trans, d.base_pose()))
+
+    def true_tip_pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        h = self._hist
+        k = len(h) - 1
+        while k > 0 and h[k][0] > t + 1e-12:
+            k -= 1
+        key = round(h[k][0] / self.d.dt)
+        hit = self._cache.get(key)
+        if hit is None:
+            _, T, trans, base = h[k]
+            hit = self.d.plant.tip_pose(T, trans, base)
+            if len(self._cache) > 256:
+                self._cache.clear()
+            self._cache[key] = hit
+        return hit[0].copy(), hit[1].copy()
+
+
+class TrackerServer:
+    """OpenIGTLink server on 127.0.0.1 streaming a simulated EM tracker of ``device``.
+
+    Parameters
+    ----------
+    device : SimDevice — the emulated rig whose true tip is tracked.
+    port : int — TCP port on 127.0.0.1 (0: pick a free one; see :attr:`port`).
+    tracker_T_base : (4, 4) float, m — tracker <- base (default :func:`tracker_pose` (0)).
+    options : TrackerOptions — rate, noise, latency, dropouts (its frame fields are replaced
+        by ``tracker_T_base``; distortion off unless set).
+    seed : int — the tracker's noise and dropout draws.
+
+    Non-blocking: :meth:`poll` (called by the emulator loop) accepts clients, samples, sends.
+    """
+
+    def __init__(self, device: SimDevice, port: int = 0, tracker_T_base=None,
+                 options: TrackerOptions | None = None, seed: int = 0):
+        import pyigtl
+
+        self._pyigtl = pyigtl
+        self.T = np.array(tracker_pose(0) if tracker_T_base is None else tracker_T_base,
+                          dtype=float)
+        opts = options or TrackerOptions(distortion_rate=0.0)
+        opts = replace(opts, tracker_rotation=tuple(map(tuple, self.T[:3, :3])),
+                       tracker_translation=tuple(self.T[:3, 3]))
+        self.truth = _DeviceTruth(device)
+        self.tracker = SimulatedTracker(self.truth, opts, seed=seed, tool=TIP_DEVICE)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            self.sock.bind(("127.0.0.1", int(port)))       # loopback only, never 0.0.0.0
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(exc.errno, f"tracker port {port} on 127.0.0.1: {exc.strerror}") \
+                from None
+        self.sock.listen(4)
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.clients: list[list] = []           # [socket, bytearray of unsent bytes]
+        self.samples_sent = 0
+        self._started = False
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def start(self) -> None:
+        self.tracker.connect()
+        self._started = True
+
+    def close(self) -> None:
+        for c, _ in self.clients:
+            c.close()
+        self.clients = []
+        self.sock.close()
+
+    def _accept(self) -> None:
+        while True:
+            try:
+                c, _ = self.sock.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            c.setblocking(False)
+            c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self.clients.append([c, bytearray()])
+
+    def _message(self, name: str, p, R, stamp: float) -> bytes:
+        M = np.eye(4)
+        M[:3, :3] = R
+        M[:3, 3] = np.asarray(p) * 1e3
+        return self._pyigtl.TransformMessage(M, timestamp=stamp, device_name=name).pack()
+
+    def poll(self, wall_minus_dev: float) -> None:
+        """Record the device state, accept clients, send every sample now due.
+        ``wall_minus_dev``: Unix time minus device time, s (header time stamps)."""
+        if not self._started:
+            self.start()
+        self.truth.record()
+        self._accept()
+        frames = self.tracker.read()
+        if frames:
+            out = bytearray()
+            for f in frames:
+                stamp = f.t + wall_minus_dev
+                if f.valid:
+                    out += self._message(TIP_DEVICE, f.position, f.rotation, stamp)
+                p, R = self.truth.true_tip_pose(f.t)
+                out += self._message(TRUTH_DEVICE, p, R, stamp)
+            self.samples_sent += len(frames)
+            for cl in self.clients:
+                cl[1] += out
+        alive = []
+        for c, buf in self.clients:
+            try:
+                while buf:
+                    n = c.send(buf)
+                    del buf[:n]
+                # discard what a client sends (PLUS clients may send STATUS/GET_ messages)
+                while c.recv(65536):
+                    pass
+                c.close()                       # orderly shutdown by the client
+                continue
+            except (BlockingIOError, InterruptedError):
+                pass
+            except OSError:
+                c.close()
+                continue
+            if len(buf) > CLIENT_BACKLOG_BYTES:
+                c.close()
+                continue
+            alive.append([c, buf])
+        self.clients = alive
 
 
 def open_pty() -> tuple[int, int, str]:
@@ -38,12 +246,14 @@ class DeviceEmulator:
     device : SimDevice — its ``heartbeat_timeout`` is the host watchdog (200 ms default here).
     fd : int — read/write file descriptor.
     frame_rate : Hz of FRAME streaming (default the rig file's, 1 kHz).
+    tracker : TrackerServer or None — the bench's EM tracker, served from the same loop.
     max_catch_up : steps run in one go when the loop fell behind (then time skips ahead).
     """
 
     def __init__(self, device: SimDevice, fd: int, *, frame_rate: float | None = None,
-                 max_catch_up: int = 200):
+                 max_catch_up: int = 200, tracker: TrackerServer | None = None):
         self.device = device
+        self.tracker = tracker
         if device.heartbeat_timeout is None:
             device.heartbeat_timeout = device.cfg.safety.heartbeat_timeout
         self.fd = fd
@@ -176,6 +386,8 @@ class DeviceEmulator:
                         d.frame_seq = (d.frame_seq + 1) & 0xFFFFFFFF
             if d.t + d.dt <= target and steps >= self.max_catch_up:
                 dev0 += target - d.t            # fell too far behind: skip ahead
+            if self.tracker is not None:
+                self.tracker.poll(time.time() - (dev0 + time.monotonic() - wall0))
             self._flush()
             # wait for input or the next step
             wait = max(0.0, (d.t + d.dt) - (dev0 + time.monotonic() - wall0))
@@ -188,8 +400,10 @@ class DeviceEmulator:
 
 
 def serve_pty(device: SimDevice, *, duration: float | None = None, idle_exit: float | None =
-              None, frame_rate: float | None = None, announce=print, link: str | None = None):
-    """Open a pty, announce its path (``PTY <path>``), serve until done. Returns frames sent."""
+              None, frame_rate: float | None = None, announce=print, link: str | None = None,
+              tracker: TrackerServer | None = None):
+    """Open a pty, announce its path (``PTY <path>``, then ``IGTL 127.0.0.1:<port>`` when a
+    tracker is served), serve until done. Returns frames sent."""
     master, slave, path = open_pty()
     try:
         if link:
@@ -197,9 +411,13 @@ def serve_pty(device: SimDevice, *, duration: float | None = None, idle_exit: fl
                 os.unlink(link)
             os.symlink(path, link)
         announce(f"PTY {path}")
-        emu = DeviceEmulator(device, master, frame_rate=frame_rate)
+        if tracker is not None:
+            announce(f"IGTL 127.0.0.1:{tracker.port}")
+        emu = DeviceEmulator(device, master, frame_rate=frame_rate, tracker=tracker)
         return emu.serve(duration=duration, idle_exit=idle_exit)
     finally:
+        if tracker is not None:
+            tracker.close()
         if link and os.path.islink(link):
             os.unlink(link)
         os.close(master)

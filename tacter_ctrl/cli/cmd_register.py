@@ -1,0 +1,238 @@
+"""``tacter register``: tracker -> robot base from the robot's own motion, and image -> tracker
+from 3D Slicer fiducials; one JSON file (``-o reg.json``) that commands read with
+``--registration reg.json``."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "register", help="register the tracker to the robot base (and images to the tracker)",
+        description="Drive the robot straight through a set of poses on the rig, record the "
+                    "tracked tip, fit the tracker -> base rigid transform against the model's "
+                    "tips, report FRE and held-out TRE (mm) and write one JSON file. With "
+                    "--fiducials, also register an image (3D Slicer markups, LPS or RAS) to "
+                    "the tracker from the same points touched with a tracked pointer.")
+    p.add_argument("--robot", help="robot file (default: the shipped TACTER)")
+    p.add_argument("--rig", help="'sim' or 'serial:PORT' (omit with --fiducials and "
+                                 "--registration to add an image registration only)")
+    p.add_argument("--tracker", default=None,
+                   help="'sim' (with --rig sim), 'igtl:HOST:PORT' (PlusServer, rig-emulator) "
+                        "or 'ndi[:PORT]'")
+    p.add_argument("--tracker-device", default="TipToTracker",
+                   help="OpenIGTLink TRANSFORM name of the tip sensor (default TipToTracker)")
+    p.add_argument("-o", "--out", required=True, help="registration JSON to write")
+    p.add_argument("--rolls", type=int, default=5, help="base-roll stations (default 5)")
+    p.add_argument("--roll-span-deg", type=float, default=60.0,
+                   help="range of base roll visited, deg (default 60)")
+    p.add_argument("--translations-mm", default="0",
+                   help="inner translations visited, mm (comma list)")
+    p.add_argument("--insertions-mm", default="0,10", help="base insertions visited, mm")
+    p.add_argument("--hold-out", type=int, default=3,
+                   help="every N-th pose is held out for the TRE (0: none)")
+    p.add_argument("--fit-offset", action="store_true",
+                   help="also fit the sensor's offset from the tip (x, y in the tip frame)")
+    p.add_argument("--max-fre-mm", type=float, default=1.0, help="refuse a fit above this")
+    p.add_argument("--max-tre-mm", type=float, default=1.5, help="refuse a fit above this")
+    p.add_argument("--seed", type=int, default=0, help="--rig sim: noise seed")
+    f = p.add_argument_group("image registration")
+    f.add_argument("--fiducials", metavar="FILE.mrk.json",
+                   help="3D Slicer markups file of the fiducials (LPS or RAS)")
+    f.add_argument("--pointer", metavar="FILE.json",
+                   help="the same fiducials touched with a tracked pointer: JSON "
+                        "{'points_mm': [[x, y, z], ...]} in the tracker frame, same order "
+                        "(omit to record them now from --tracker, one Enter per fiducial)")
+    f.add_argument("--pointer-device", default="PointerToTracker",
+                   help="OpenIGTLink TRANSFORM name of the pointer (when recording)")
+    f.add_argument("--registration", metavar="REG.json",
+                   help="existing tracker -> base registration to add the image part to")
+    p.set_defaults(func=run)
+
+
+def _floats_mm(text: str, flag: str) -> tuple[float, ...]:
+    from tacter_ctrl.errors import InputError
+
+    try:
+        vals = tuple(float(x) * 1e-3 for x in text.split(",") if x.strip())
+    except ValueError:
+        raise InputError(f"{flag}: need a comma list of numbers (mm), got {text!r}") from None
+    if not vals:
+        raise InputError(f"{flag}: empty list")
+    return vals
+
+
+def _make_rig(spec: str, robot, seed: int):
+    """Local rig parser (until the shared factory is in this branch)."""
+    from tacter_ctrl.errors import InputError
+
+    if spec == "sim":
+        from hardware.sim_rig import SimulatedRig
+
+        return SimulatedRig(robot, seed=seed)
+    if spec.startswith("serial:") and len(spec) > 7:
+        from hardware.serial_rig import SerialRig
+
+        return SerialRig(spec.split(":", 1)[1], robot)
+    raise InputError(f"--rig {spec!r}: use 'sim' or 'serial:PORT'")
+
+
+def _make_tracker(spec: str | None, rig, device: str, seed: int):
+    """Local tracker parser (until the shared factory is in this branch)."""
+    from tacter_ctrl.errors import InputError
+
+    spec = spec or ("sim" if type(rig).__name__ == "SimulatedRig" else None)
+    if spec is None:
+        raise InputError("--tracker: give 'igtl:HOST:PORT' or 'ndi[:PORT]' for a serial rig")
+    if spec == "sim":
+        if type(rig).__name__ != "SimulatedRig":
+            raise InputError("--tracker sim needs --rig sim")
+        from hardware.sim_tracker import SimulatedTracker
+
+        return SimulatedTracker(rig, seed=seed + 1)
+    if spec.startswith("igtl:"):
+        from hardware.igtl_tracker import IGTLTracker
+
+        host, _, port = spec[5:].rpartition(":")
+        if not host or not port.isdigit():
+            raise InputError(f"--tracker {spec!r}: use igtl:HOST:PORT, e.g. "
+                             "igtl:127.0.0.1:18944")
+        return IGTLTracker(host, int(port), device=device)
+    if spec == "ndi" or spec.startswith("ndi:"):
+        from hardware.ndi import AuroraTracker
+
+        return AuroraTracker(spec[4:] or None)
+    raise InputError(f"--tracker {spec!r}: use sim, igtl:HOST:PORT or ndi[:PORT]")
+
+
+def _pointer_points(args, n: int, labels):
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from tacter_ctrl.errors import InputError
+
+    if args.pointer:
+        try:
+            P = np.array(json.loads(Path(args.pointer).read_text())["points_mm"], float)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise InputError(f"--pointer {args.pointer}: need JSON with 'points_mm' "
+                             f"(n x 3, mm) ({type(exc).__name__}: {exc})") from None
+        if P.shape != (n, 3) or not np.all(np.isfinite(P)):
+            raise InputError(f"--pointer {args.pointer}: points_mm: need {n} x 3 finite "
+                             f"numbers (one per fiducial), got shape {P.shape}")
+        return P * 1e-3
+    if not args.tracker or not args.tracker.startswith("igtl:"):
+        raise InputError("--fiducials: give --pointer FILE.json, or --tracker igtl:HOST:PORT "
+                         "to record the pointer now")
+    import time
+
+    tr = _make_tracker(args.tracker, None, args.pointer_device, 0)
+    out = []
+    with tr:
+        for lab in labels:
+            input(f"touch fiducial {lab} with the pointer, hold still, press Enter ")
+            tr.read()
+            t_end = time.monotonic() + 0.5
+            pts = []
+            while time.monotonic() < t_end:
+                pts += [f.position for f in tr.read() if f.valid]
+                time.sleep(0.01)
+            if not pts:
+                raise InputError(f"no valid pointer sample for {lab}: pointer out of view?")
+            out.append(np.mean(pts, axis=0))
+    return np.array(out)
+
+
+def run(args) -> int:
+    import math
+    import sys
+    import time
+
+    from hardware.registration import (
+        Registration,
+        load_registration,
+        read_markups,
+        register_fiducials,
+        register_tracker,
+        robot_identity,
+        save_registration,
+    )
+    from tacter_ctrl.errors import InputError
+    from tacter_ctrl.robot_file import load_robot
+
+    robot = load_robot(args.robot)
+    for flag, v in (("--max-fre-mm", args.max_fre_mm), ("--max-tre-mm", args.max_tre_mm),
+                    ("--roll-span-deg", args.roll_span_deg)):
+        if not (math.isfinite(v) and v > 0):
+            raise InputError(f"{flag} must be > 0, got {v}")
+    if args.rolls < 1 or args.hold_out < 0:
+        raise InputError("--rolls must be >= 1 and --hold-out >= 0")
+    if args.rig is None and not (args.fiducials and args.registration):
+        raise InputError("give --rig (tracker -> base registration), or --fiducials with "
+                         "--registration REG.json (image registration only)")
+    reg = None
+    if args.registration:
+        reg = load_registration(args.registration, robot)
+    if args.rig is not None:
+        from hardware.registration import default_poses
+        from hardware.rig_config import rig_config
+        from tacter_ctrl.model import TactModel
+
+        cfg = rig_config(robot)
+        poses = default_poses(cfg, args.rolls, math.radians(args.roll_span_deg),
+                              _floats_mm(args.translations_mm, "--translations-mm"),
+                              _floats_mm(args.insertions_mm, "--insertions-mm"))
+        model = TactModel(robot)
+        rig = _make_rig(args.rig, robot, args.seed)
+
+        def progress(i, n):
+            print(f"\rpose {i}/{n}", end="", file=sys.stderr, flush=True)
+
+        with rig:
+            tracker = _make_tracker(args.tracker, rig, args.tracker_device, args.seed)
+            with tracker:
+                reg = register_tracker(rig, tracker, model, robot, poses=poses,
+                                       hold_out=args.hold_out, fit_offset=args.fit_offset,
+                                       max_fre=args.max_fre_mm * 1e-3,
+                                       max_tre=args.max_tre_mm * 1e-3, progress=progress)
+            rig.stop()
+        print(file=sys.stderr)
+        tre = "n/a" if not math.isfinite(reg.tre) else f"{reg.tre * 1e3:.3f} mm"
+        print(f"tracker -> base: FRE {reg.fre * 1e3:.3f} mm over {reg.n_poses} poses, "
+              f"held-out TRE {tre} over {reg.n_held_out}")
+        if args.fit_offset:
+            print("sensor offset from the tip (tip frame): "
+                  + " ".join(f"{x * 1e3:.3f}" for x in reg.tip_offset) + " mm")
+    if args.fiducials:
+        labels, P_img = read_markups(args.fiducials)
+        Q = _pointer_points(args, len(P_img), labels)
+        fr = register_fiducials(P_img, Q, labels)
+        image = {"source": str(args.fiducials), "frame": "LPS",
+                 "tracker_from_image_mm": _mm(fr.tracker_from_image),
+                 "fre_mm": round(fr.fre * 1e3, 4),
+                 "fiducial_errors_mm": {lab: round(float(e) * 1e3, 4)
+                                        for lab, e in zip(labels, fr.errors, strict=True)},
+                 "fle_estimate_mm": round(fr.fle_estimate * 1e3, 4),
+                 "tre_centroid_mm": round(fr.tre_centroid * 1e3, 4)}
+        M_bt = reg.base_from_tracker
+        image["base_from_image_mm"] = _mm(M_bt @ fr.tracker_from_image)
+        name, sha = robot_identity(robot)
+        reg = Registration(reg.base_from_tracker, name, sha, reg.fre, reg.tre, reg.n_poses,
+                           reg.n_held_out, reg.tip_offset, reg.per_pose_errors, image,
+                           time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        print(f"image -> tracker: FRE {fr.fre * 1e3:.3f} mm over {len(labels)} fiducials, "
+              f"TRE estimate at their centroid {fr.tre_centroid * 1e3:.3f} mm (Fitzpatrick)")
+        for lab, e in zip(labels, fr.errors, strict=True):
+            print(f"  {lab}: {e * 1e3:.3f} mm")
+    save_registration(reg, args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _mm(M):
+    import numpy as np
+
+    M = np.array(M, dtype=float)
+    M[:3, 3] *= 1e3
+    return M.tolist()
