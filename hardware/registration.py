@@ -345,33 +345,33 @@ def _augment(p, R, lever: float) -> np.ndarray:
 
 
 def fit_tracker_to_base(tracked_p, tracked_R, model_p, model_R, *, lever: float = 0.02,
-                        fit_offset: bool = False, iterations: int = 30):
+                        fit_offset: bool = False):
     """Fit base <- tracker from paired tip poses.
 
-    tracked_p : (n, 3) m, tracked_R : (n, 3, 3) (tracker frame); model_p, model_R: the
-    model's tips (base frame). Returns (M (4, 4) m, offset (3,) m in the tip frame).
+    tracked_p : (n, 3) m, tracked_R : (n, 3, 3) (tracker frame); model_p, model_R : the
+    model's tips (base frame). Without ``fit_offset``: one point-set fit of each tip and two
+    virtual points ``lever`` m along the sensor's x and y. With it: the rotation from the
+    orientations alone (``R = polar(sum model_R tracked_R^T)``), then ``t`` and the offset
+    ``d = (dx, dy, 0)`` (tip frame) from ``R q_i + t = p_i + R_i d`` by linear least squares
+    (its conditioning grows with the roll span visited). Returns (M (4, 4) m, d (3,) m).
     """
     qp, qR = np.asarray(tracked_p, float), np.asarray(tracked_R, float)
     mp, mR = np.asarray(model_p, float), np.asarray(model_R, float)
-    d = np.zeros(3)
-    M = np.eye(4)
-    for _ in range(iterations if fit_offset else 1):
+    if not fit_offset:
         moving = np.concatenate([_augment(qp[i], qR[i], lever) for i in range(len(qp))])
-        fixed = np.concatenate([_augment(mp[i] + mR[i] @ d, mR[i], lever)
-                                for i in range(len(mp))])
-        M = homogeneous(*rigid_fit(moving, fixed))
-        if not fit_offset:
-            break
-        # offset (x, y in the tip frame): M q_i = p_i + R_i d, least squares
-        A = np.concatenate(mR[:, :, :2])
-        b = np.concatenate([apply(M, qp[i]) - mp[i] for i in range(len(qp))])
-        d_new = np.zeros(3)
-        d_new[:2] = np.linalg.lstsq(A, b, rcond=None)[0]
-        if np.max(np.abs(d_new - d)) < 1e-9:
-            d = d_new
-            break
-        d = d_new
-    return M, d
+        fixed = np.concatenate([_augment(mp[i], mR[i], lever) for i in range(len(mp))])
+        return homogeneous(*rigid_fit(moving, fixed)), np.zeros(3)
+    U, _, Vt = np.linalg.svd(np.einsum("nij,nkj->ik", mR, qR))
+    R = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    n = len(qp)
+    A = np.zeros((3 * n, 5))
+    b = np.zeros(3 * n)
+    for i in range(n):
+        A[3 * i:3 * i + 3, :3] = np.eye(3)
+        A[3 * i:3 * i + 3, 3:] = -mR[i][:, :2]
+        b[3 * i:3 * i + 3] = mp[i] - R @ qp[i]
+    x = np.linalg.lstsq(A, b, rcond=None)[0]
+    return homogeneous(R, x[:3]), np.array([x[3], x[4], 0.0])
 
 
 def model_tip(model, cfg, positions) -> tuple[np.ndarray, np.ndarray]:

@@ -45,3 +45,14 @@ CEILING_OVERSHOOT_REL = 0.02
 # Velocity commands stop at the soft limit: the true carriage may pass it by at most one count
 # (encoder quantisation of the position the device holds).
 SOFT_LIMIT_COUNTS = 1
+
+# Bench (issue 13). Registration acceptance: the hidden tracker <- robot-base transform is
+# recovered within 0.5 mm and 0.5 deg (6 straight poses, 0.5 mm RMS EM noise, 16 samples a
+# pose: the expected error is ~0.15 mm / 0.1 deg, so this holds with margin on any seed).
+REG_TRANSLATION_M = 0.5e-3
+REG_ROTATION_RAD = 0.5 * 3.141592653589793 / 180
+# Fitzpatrick's formulas are expectations: averaged over 400 trials the measured RMS FRE and
+# TRE agree within 20 % (acceptance; the sampling error of 400 trials is ~3-4 %).
+FITZPATRICK_REL = 0.20
+# Our Arun fit against scikit-surgerycore's: same method, round-off apart.
+ARUN_VS_SKSURGERY = 1e-9
