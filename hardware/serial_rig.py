@@ -56,9 +56,12 @@ def open_serial(port: str, baudrate: int, timeout: float):
         import serial
     except ImportError:                                  # pragma: no cover - a dependency
         raise SerialPortError("pyserial is not installed: pip install pyserial") from None
+    # a device path is locked (flock) so a second program gets "port busy", not a share of
+    # the byte stream; URLs (loop://, socket://) have no lock
+    extra = {} if "://" in port else {"exclusive": True}
     try:
         return serial.serial_for_url(port, baudrate=baudrate, timeout=timeout,
-                                     write_timeout=1.0)
+                                     write_timeout=1.0, **extra)
     except serial.SerialException as exc:
         text = str(exc)
         if "Permission denied" in text or "Errno 13" in text:
@@ -68,7 +71,8 @@ def open_serial(port: str, baudrate: int, timeout: float):
         if "No such file" in text or "Errno 2" in text or "could not open" in text:
             raise SerialPortError(f"{port}: no such serial port. Is the rig plugged in? "
                                   "List ports with: python -m serial.tools.list_ports") from None
-        if "busy" in text.lower() or "Errno 16" in text:
+        if ("busy" in text.lower() or "Errno 16" in text or "exclusively lock" in text
+                or "Errno 11" in text):
             raise SerialPortError(f"{port}: port busy (another program has it open)") from None
         raise SerialPortError(f"{port}: {text}") from None
 

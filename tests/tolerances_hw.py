@@ -56,3 +56,6 @@ REG_ROTATION_RAD = 0.5 * 3.141592653589793 / 180
 FITZPATRICK_REL = 0.20
 # Our Arun fit against scikit-surgerycore's: same method, round-off apart.
 ARUN_VS_SKSURGERY = 1e-9
+# Bench end to end: the emulator prints its PTY and IGTL lines within 20 s on a loaded 2-core
+# machine (it builds the model plant first; ~3 s idle).
+BENCH_START_S = 20.0
