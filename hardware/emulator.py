@@ -422,3 +422,33 @@ def serve_pty(device: SimDevice, *, duration: float | None = None, idle_exit: fl
             os.unlink(link)
         os.close(master)
         os.close(slave)
+
+
+class EmulatorTruth:
+    """The emulator's true tip (``TrueTipToBase``), for tests and benchmarks.
+
+    ``truth`` : a connected :class:`hardware.igtl_tracker.IGTLTracker` on ``TRUTH_DEVICE``;
+    ``frame`` : (4, 4) m applied to the truth (e.g. the inverse of the truth file's
+    ``base_from_robot_base`` to score in a registered robot-base frame), default identity.
+    :meth:`attach` gives a rig a ``true_tip_pose()`` so a run engine scores against it.
+    """
+
+    def __init__(self, truth, frame=None):
+        self.truth = truth
+        self.M = np.eye(4) if frame is None else np.asarray(frame, dtype=float)
+        self._last = None
+
+    def pose(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Newest true tip (position (3,) m, rotation (3, 3)); ``t`` is ignored (newest)."""
+        for f in self.truth.read():
+            if f.valid:
+                self._last = f
+        if self._last is None:
+            raise RuntimeError("no TrueTipToBase sample yet")
+        R, p = self.M[:3, :3], self.M[:3, 3]
+        return R @ self._last.position + p, R @ self._last.rotation
+
+    def attach(self, rig):
+        """Give ``rig`` a ``true_tip_pose`` (instance attribute). Returns the rig."""
+        rig.true_tip_pose = self.pose
+        return rig

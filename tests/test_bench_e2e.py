@@ -137,3 +137,46 @@ def test_busy_port_is_one_line_exit_2(bench, capsys, robot, tmp_path):
                                capsys)
         assert "port busy" in err, err
         assert time.monotonic() - t0 < 5.0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_closed_loop_through_the_bench_and_in_process(bench, robot, model, rig_cfg):
+    """SerialRig + IGTLTracker + registration (the emulator's hidden transform, into the
+    mounted robot base) + execute_plan on a paper configuration, scored against the
+    emulator's true tip; then the same plan on the in-process SimulatedRig. The in-process
+    run goes first: it also builds the closed loop's CasADi functions, whose first build holds
+    the GIL longer than the serial rig's 200 ms heartbeat watchdog (the rig then holds)."""
+    from hardware.emulator import TRUTH_DEVICE, EmulatorTruth
+    from hardware.igtl_tracker import IGTLTracker
+    from hardware.registration import RegisteredTracker
+    from hardware.serial_rig import SerialRig
+    from hardware.sim_rig import SimulatedRig
+    from hardware.sim_tracker import SimulatedTracker
+    from tacter_ctrl.control.executor import execute_plan
+    from tacter_ctrl.control.trajectories import paper_configurations
+    from tolerances_hw import BENCH_CLOSED_LOOP_MAX_M, BENCH_CLOSED_LOOP_MEAN_M
+
+    pty, port, truth_file = bench
+    plan = paper_configurations(model, n_poses=10, duration=3.0)["OS-IN-L"]
+    with SimulatedRig(robot, rig_cfg, seed=3) as srig, SimulatedTracker(srig, seed=4) as st:
+        sim = execute_plan(plan, srig, model, tracker=st)
+    truth = json.loads(truth_file.read_text())
+
+    def si(key):
+        M = np.array(truth[key], dtype=float)
+        M[:3, 3] *= 1e-3
+        return M
+    reg = np.linalg.inv(si("tracker_from_robot_base_mm"))
+    with SerialRig(pty, robot) as rig, IGTLTracker("127.0.0.1", port) as em, \
+            IGTLTracker("127.0.0.1", port, device=TRUTH_DEVICE) as tt:
+        EmulatorTruth(tt, np.linalg.inv(si("base_from_robot_base_mm"))).attach(rig)
+        time.sleep(0.1)
+        res = execute_plan(plan, rig, model,
+                           tracker=RegisteredTracker(em, reg, rig=rig).connect())
+    for r in (res, sim):
+        assert r.completed and r.closed_loop, r.summary()
+        assert r.mean_error <= BENCH_CLOSED_LOOP_MEAN_M, r.summary()
+        assert r.max_error <= BENCH_CLOSED_LOOP_MAX_M, r.summary()
+    print(f"bench mean {res.mean_error * 1e3:.3f} max {res.max_error * 1e3:.3f} mm; "
+          f"in-process mean {sim.mean_error * 1e3:.3f} max {sim.max_error * 1e3:.3f} mm")

@@ -59,3 +59,8 @@ ARUN_VS_SKSURGERY = 1e-9
 # Bench end to end: the emulator prints its PTY and IGTL lines within 20 s on a loaded 2-core
 # machine (it builds the model plant first; ~3 s idle).
 BENCH_START_S = 20.0
+# Closed loop through the bench (serial rig + OpenIGTLink tracker + registration), scored
+# against the emulator's true tip: the acceptance numbers, mean <= 0.5 mm and
+# max <= 1.5 mm.
+BENCH_CLOSED_LOOP_MEAN_M = 0.5e-3
+BENCH_CLOSED_LOOP_MAX_M = 1.5e-3
