@@ -147,6 +147,8 @@ def test_closed_loop_through_the_bench_and_in_process(bench, robot, model, rig_c
     emulator's true tip; then the same plan on the in-process SimulatedRig. The in-process
     run goes first: it also builds the closed loop's CasADi functions, whose first build holds
     the GIL longer than the serial rig's 200 ms heartbeat watchdog (the rig then holds)."""
+    from tolerances_hw import BENCH_CLOSED_LOOP_MAX_M, BENCH_CLOSED_LOOP_MEAN_M
+
     from hardware.emulator import TRUTH_DEVICE, EmulatorTruth
     from hardware.igtl_tracker import IGTLTracker
     from hardware.registration import RegisteredTracker
@@ -155,7 +157,6 @@ def test_closed_loop_through_the_bench_and_in_process(bench, robot, model, rig_c
     from hardware.sim_tracker import SimulatedTracker
     from tacter_ctrl.control.executor import execute_plan
     from tacter_ctrl.control.trajectories import paper_configurations
-    from tolerances_hw import BENCH_CLOSED_LOOP_MAX_M, BENCH_CLOSED_LOOP_MEAN_M
 
     pty, port, truth_file = bench
     plan = paper_configurations(model, n_poses=10, duration=3.0)["OS-IN-L"]
