@@ -23,9 +23,11 @@ from __future__ import annotations
 import collections
 import errno
 import json
+import math
 import os
 import select
 import socket
+import sys
 import time
 import tty
 from dataclasses import replace
@@ -186,6 +188,9 @@ class TrackerServer:
         M = np.eye(4)
         M[:3, :3] = R
         M[:3, 3] = np.asarray(p) * 1e3
+        # whole microseconds: pyigtl rounds a fraction within 0.5 ns of 1 s up to 2^32,
+        # which does not pack
+        stamp = math.floor(stamp * 1e6) / 1e6
         return self._pyigtl.TransformMessage(M, timestamp=stamp, device_name=name).pack()
 
     def poll(self, wall_minus_dev: float) -> None:
@@ -200,6 +205,9 @@ class TrackerServer:
             out = bytearray()
             for f in frames:
                 stamp = f.t + wall_minus_dev
+                if not (math.isfinite(stamp) and 0 <= stamp < 2 ** 32):
+                    raise ValueError(f"sample time {f.t!r} s + clock offset "
+                                     f"{wall_minus_dev!r} s is no OpenIGTLink time stamp")
                 if f.valid:
                     out += self._message(TIP_DEVICE, f.position, f.rotation, stamp)
                 p, R = self.truth.true_tip_pose(f.t)
@@ -385,9 +393,16 @@ class DeviceEmulator:
                         self.frames_dropped += 1
                         d.frame_seq = (d.frame_seq + 1) & 0xFFFFFFFF
             if d.t + d.dt <= target and steps >= self.max_catch_up:
-                dev0 += target - d.t            # fell too far behind: skip ahead
+                dev0 -= target - d.t            # fell too far behind: drop the lost time
             if self.tracker is not None:
-                self.tracker.poll(time.time() - (dev0 + time.monotonic() - wall0))
+                try:
+                    self.tracker.poll(time.time() - (dev0 + time.monotonic() - wall0))
+                except Exception as exc:  # noqa: BLE001 - the rig keeps running; clients
+                    # see the link drop (a TrackerFault on the host)
+                    print(f"tracker server stopped: {type(exc).__name__}: {exc}",
+                          file=sys.stderr, flush=True)
+                    self.tracker.close()
+                    self.tracker = None
             self._flush()
             # wait for input or the next step
             wait = max(0.0, (d.t + d.dt) - (dev0 + time.monotonic() - wall0))

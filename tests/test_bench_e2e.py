@@ -5,6 +5,7 @@ tracker <- robot-base transform; and the bench's bad inputs are one line and exi
 
 import json
 import math
+import os
 import signal
 import socket
 import subprocess
@@ -181,3 +182,46 @@ def test_closed_loop_through_the_bench_and_in_process(bench, robot, model, rig_c
         assert r.max_error <= BENCH_CLOSED_LOOP_MAX_M, r.summary()
     print(f"bench mean {res.mean_error * 1e3:.3f} max {res.max_error * 1e3:.3f} mm; "
           f"in-process mean {sim.mean_error * 1e3:.3f} max {sim.max_error * 1e3:.3f} mm")
+
+
+def test_emulator_that_falls_behind_keeps_its_clock_and_tracker(robot, rig_cfg):
+    """A device loop slower than real time (3 ms a 1 ms step) drops the lost time: the device
+    clock stays behind the wall clock (it ran away exponentially before: the skip-ahead moved
+    the target the wrong way) and the tracker's header times stay on the wall clock."""
+    from hardware.emulator import DeviceEmulator, TrackerServer, open_pty
+    from hardware.igtl_tracker import IGTLTracker
+    from hardware.plants import StiffnessPlant
+    from hardware.sim_device import SimDevice
+
+    dev = SimDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None)
+    step = dev.step
+
+    def slow_step():
+        time.sleep(0.003)
+        step()
+    dev.step = slow_step
+    master, slave, _ = open_pty()
+    server = TrackerServer(dev, 0)
+    emu = DeviceEmulator(dev, master, tracker=server, max_catch_up=5)
+    stop = threading.Event()
+    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
+    wall0 = time.monotonic()
+    th.start()
+    try:
+        with IGTLTracker("127.0.0.1", server.port, connect_timeout=5.0) as tr:
+            time.sleep(1.0)
+            frames = [f for f in tr.read() if f.valid]
+            assert tr.clock == "header" and frames
+            time.sleep(0.5)
+            frames += [f for f in tr.read() if f.valid]
+            for f in frames:
+                assert 0 <= f.received - f.t < 0.5, (f.received, f.t)
+            assert frames[-1].received > time.monotonic() - 0.3     # still streaming
+        assert th.is_alive()
+        assert dev.t <= time.monotonic() - wall0
+    finally:
+        stop.set()
+        th.join(5)
+        server.close()
+        os.close(master)
+        os.close(slave)
