@@ -12,8 +12,8 @@ emulated tracker latency), then per repeat runs the paper configuration OS-IN-L 
 
 Prints medians of: control ticks per wall second (and the ratio bench / in-process), tip
 errors, tracker sample -> host read latency (header time to the ``read()`` that returned it,
-including the emulated 25 ms), and sample -> setpoint latency (header time to the first rig
-command sent after the read that returned the sample).
+including the emulated 25 ms; samples from after the run started), and sample -> setpoint
+latency (header time to the first rig command sent after the read that returned the sample).
 """
 
 from __future__ import annotations
@@ -111,19 +111,22 @@ def main(argv: list[str]) -> int:
                 EmulatorTruth(tt, np.linalg.inv(si("base_from_robot_base_mm"))).attach(rig)
                 time.sleep(0.1)
                 reg = np.linalg.inv(si("tracker_from_robot_base_mm"))
+                t_run = time.monotonic()       # samples queued before the run: not timed
                 r = execute_plan(plan, rig, model,
                                  tracker=RegisteredTracker(em, reg, rig=rig).connect())
             rates["bench"].append(r.rate)
             errs["bench"].append((r.mean_error, r.max_error))
             cmds = np.array(rig.cmd_times)
             for t_read, t_sample in em.log:
+                if t_sample < t_run:
+                    continue
                 read_lat.append(t_read - t_sample)
                 k = np.searchsorted(cmds, t_read)
                 if k < len(cmds):
                     set_lat.append(cmds[k] - t_sample)
             print(f"repeat {rep + 1}: in-process {rates['in-process'][-1]:.1f} ticks/s, "
-                  f"bench {rates['bench'][-1]:.1f} ticks/s, bench completed {r.completed}",
-                  flush=True)
+                  f"bench {rates['bench'][-1]:.1f} ticks/s, bench completed {r.completed}"
+                  + ("" if r.completed else f" ({'; '.join(r.notes[-1:])})"), flush=True)
     finally:
         proc.send_signal(signal.SIGINT)
         try:
@@ -140,7 +143,8 @@ def main(argv: list[str]) -> int:
               "(median over repeats)")
     print(f"tracker sample -> host read: median {med(read_lat) * 1e3:.1f} ms "
           f"(emulated tracker latency 25 ms), p95 {np.percentile(read_lat, 95) * 1e3:.1f} ms, "
-          f"n={len(read_lat)}")
+          f"n={len(read_lat)}; read more than 100 ms late: "
+          f"{np.mean(np.array(read_lat) > 0.1) * 100:.1f} % of samples")
     print(f"tracker sample -> first setpoint after its read: median "
           f"{med(set_lat) * 1e3:.1f} ms, p95 {np.percentile(set_lat, 95) * 1e3:.1f} ms")
     return 0
