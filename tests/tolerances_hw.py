@@ -45,3 +45,22 @@ CEILING_OVERSHOOT_REL = 0.02
 # Velocity commands stop at the soft limit: the true carriage may pass it by at most one count
 # (encoder quantisation of the position the device holds).
 SOFT_LIMIT_COUNTS = 1
+
+# Bench (issue 13). Registration acceptance: the hidden tracker <- robot-base transform is
+# recovered within 0.5 mm and 0.5 deg (6 straight poses, 0.5 mm RMS EM noise, 16 samples a
+# pose: the expected error is ~0.15 mm / 0.1 deg, so this holds with margin on any seed).
+REG_TRANSLATION_M = 0.5e-3
+REG_ROTATION_RAD = 0.5 * 3.141592653589793 / 180
+# Fitzpatrick's formulas are expectations: averaged over 400 trials the measured RMS FRE and
+# TRE agree within 20 % (acceptance; the sampling error of 400 trials is ~3-4 %).
+FITZPATRICK_REL = 0.20
+# Our Arun fit against scikit-surgerycore's: same method, round-off apart.
+ARUN_VS_SKSURGERY = 1e-9
+# Bench end to end: the emulator prints its PTY and IGTL lines within 20 s on a loaded 2-core
+# machine (it builds the model plant first; ~3 s idle).
+BENCH_START_S = 20.0
+# Closed loop through the bench (serial rig + OpenIGTLink tracker + registration), scored
+# against the emulator's true tip: the issue's acceptance numbers, mean <= 0.5 mm and
+# max <= 1.5 mm.
+BENCH_CLOSED_LOOP_MEAN_M = 0.5e-3
+BENCH_CLOSED_LOOP_MAX_M = 1.5e-3
