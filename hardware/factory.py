@@ -28,6 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from hardware.errors import HardwareError
@@ -197,7 +198,8 @@ def make_rig(spec: str | RigSpec, robot, cfg=None, *, seed: int = 0, log=None,
 
 def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None,
                  ndi: Mapping[str, Any] | None = None,
-                 igtl: Mapping[str, Any] | None = None):
+                 igtl: Mapping[str, Any] | None = None,
+                 registration: str | Path | None = None, robot=None):
     """Build (not connect) the tracker a spec names, or None for ``"none"``.
 
     Parameters
@@ -208,7 +210,11 @@ def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None
     seed : simulated tracker's seed (noise, dropouts).
     log : telemetry log or None.
     ndi, igtl : extra keyword arguments for the NDI adapter (``romfiles``, ``rate_hz`` Hz) or
-        the OpenIGTLink tracker (``device_name``, ...).
+        the OpenIGTLink tracker (``device``, ...).
+    registration : path of a registration JSON (``tacter register``) or None: the tracker is
+        then seen in the robot base frame (:class:`hardware.registration.RegisteredTracker`);
+        a file of another robot (``robot``) or with a non-rigid matrix is refused.
+    robot : the robot the registration must belong to.
 
     Returns
     -------
@@ -219,7 +225,16 @@ def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None
     SpecError : a bad spec, ``sim`` on a rig without a true tip, ``ndi`` on the simulated rig,
         or ``igtl`` before an OpenIGTLink tracker class exists in this build.
     """
-    ts = parse_tracker_spec(spec)
+    tracker = _make_tracker(parse_tracker_spec(spec), rig, seed=seed, log=log, ndi=ndi,
+                            igtl=igtl)
+    if tracker is None or registration is None:
+        return tracker
+    from hardware.registration import RegisteredTracker, load_registration
+
+    return RegisteredTracker(tracker, load_registration(registration, robot), rig=rig)
+
+
+def _make_tracker(ts: TrackerSpec, rig, *, seed: int, log, ndi, igtl):
     if ts.kind == "none":
         return None
     from hardware.capabilities import KnowsTrueTip
@@ -241,9 +256,8 @@ def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None
 
         port = None if ts.port is None else str(ts.port)
         return AuroraTracker(port, log=log, **dict(ndi or {}))
-    try:
-        from hardware.igtl_tracker import IGTLTracker
-    except ImportError:
-        raise SpecError(f"tracker {str(ts)!r}: the OpenIGTLink tracker is not available yet "
-                        "in this build (issue 13); use sim, none or ndi[:PORT]") from None
-    return IGTLTracker(ts.host, ts.port, log=log, **dict(igtl or {}))
+    from hardware.igtl_tracker import IGTLTracker
+
+    if ts.host is None or ts.port is None:  # the parser gives igtl both; a bug if reached
+        raise SpecError(f"tracker {str(ts)!r}: expected igtl:HOST:PORT")
+    return IGTLTracker(str(ts.host), int(ts.port), log=log, **dict(igtl or {}))

@@ -76,3 +76,15 @@ def test_units_hint_only_for_all_small_components():
     assert units_hint((0, 0, 0), "--target") is None
     assert units_hint((-5, 0, 50), "--target") is None
     assert units_hint((0.5, 0.2, 1.0), "--target") is None
+
+
+def test_version_and_negative_vectors_on_every_command(tmp_path):
+    import tacter_ctrl
+
+    r = subprocess.run([sys.executable, "-m", "tacter_ctrl.cli.main", "--version"],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0 and r.stdout.strip() == f"tacter {tacter_ctrl.__version__}"
+    r = subprocess.run([sys.executable, "-m", "tacter_ctrl.cli.main", "fk", "--tip-force",
+                        "-0.01,0,0", "--json"], capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["tip_position_mm"][0] < 0      # pushed toward -x

@@ -102,16 +102,12 @@ def test_serial_rig_is_built_not_connected(robot, rig_cfg):
         make_tracker("sim", rig)
 
 
-def test_igtl_without_a_tracker_class_says_not_available(robot):
-    import importlib.util
-
+def test_igtl_spec_builds_the_openigtlink_tracker(robot):
+    """igtl:HOST:PORT gives the OpenIGTLink tracker (nothing connects until connect())."""
     rig = make_rig("serial:/dev/does-not-exist", robot)
-    if importlib.util.find_spec("hardware.igtl_tracker") is not None:   # issue 13 landed
-        tr = make_tracker("igtl:127.0.0.1:18944", rig)
-        assert type(tr).__name__ == "IGTLTracker"
-        return
-    with pytest.raises(SpecError, match="not available yet"):
-        make_tracker("igtl:127.0.0.1:18944", rig)
+    tr = make_tracker("igtl:127.0.0.1:18944", rig, igtl={"device": "StylusTip"})
+    assert type(tr).__name__ == "IGTLTracker"
+    assert tr.device == "StylusTip"
 
 
 @pytest.mark.parametrize("cmd", [

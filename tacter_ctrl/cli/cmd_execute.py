@@ -22,6 +22,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracker", default=None,
                    help="tracker: sim | none | ndi[:PORT] | igtl:HOST:PORT (default: sim with "
                         "--rig sim, ndi with a serial rig)")
+    p.add_argument("--registration", default=None, metavar="REG.json",
+                   help="tracker -> robot base registration from 'tacter register' (the "
+                        "tracker is then read in the base frame)")
     p.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None,
                    help="close the loop on the EM tracker (default when a tracker is present)")
     p.add_argument("--open-loop", dest="closed_loop", action="store_false",
@@ -73,7 +76,8 @@ def run(args) -> int:
     rig = make_rig(args.rig, robot, cfg, seed=args.seed, log=args.log,
                    initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
     with rig:
-        tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1)
+        tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1,
+                               registration=args.registration, robot=robot)
         if tracker is not None:
             tracker.connect()
         try:

@@ -62,46 +62,30 @@ def _floats_mm(text: str, flag: str) -> tuple[float, ...]:
 
 
 def _make_rig(spec: str, robot, seed: int):
-    """Local rig parser (until the shared factory is in this branch)."""
-    from tacter_ctrl.errors import InputError
+    """The rig a ``--rig`` spec names (the shared factory)."""
+    from hardware.factory import make_rig
 
-    if spec == "sim":
-        from hardware.sim_rig import SimulatedRig
-
-        return SimulatedRig(robot, seed=seed)
-    if spec.startswith("serial:") and len(spec) > 7:
-        from hardware.serial_rig import SerialRig
-
-        return SerialRig(spec.split(":", 1)[1], robot)
-    raise InputError(f"--rig {spec!r}: use 'sim' or 'serial:PORT'")
+    return make_rig(spec, robot, seed=seed)
 
 
 def _make_tracker(spec: str | None, rig, device: str, seed: int):
-    """Local tracker parser (until the shared factory is in this branch)."""
+    """The tracker a ``--tracker`` spec names (the shared factory); a pointer alone
+    (``rig`` None) needs a real tracker."""
+    from hardware.factory import default_tracker_spec, make_tracker, parse_tracker_spec
     from tacter_ctrl.errors import InputError
 
-    spec = spec or ("sim" if type(rig).__name__ == "SimulatedRig" else None)
     if spec is None:
-        raise InputError("--tracker: give 'igtl:HOST:PORT' or 'ndi[:PORT]' for a serial rig")
-    if spec == "sim":
-        if type(rig).__name__ != "SimulatedRig":
-            raise InputError("--tracker sim needs --rig sim")
-        from hardware.sim_tracker import SimulatedTracker
+        if rig is None:
+            raise InputError("--tracker: give 'igtl:HOST:PORT' or 'ndi[:PORT]' for the pointer")
+        from hardware.capabilities import KnowsTrueTip
 
-        return SimulatedTracker(rig, seed=seed + 1)
-    if spec.startswith("igtl:"):
-        from hardware.igtl_tracker import IGTLTracker
-
-        host, _, port = spec[5:].rpartition(":")
-        if not host or not port.isdigit():
-            raise InputError(f"--tracker {spec!r}: use igtl:HOST:PORT, e.g. "
-                             "igtl:127.0.0.1:18944")
-        return IGTLTracker(host, int(port), device=device)
-    if spec == "ndi" or spec.startswith("ndi:"):
-        from hardware.ndi import AuroraTracker
-
-        return AuroraTracker(spec[4:] or None)
-    raise InputError(f"--tracker {spec!r}: use sim, igtl:HOST:PORT or ndi[:PORT]")
+        spec = default_tracker_spec("sim" if isinstance(rig, KnowsTrueTip) else "serial:x")
+    ts = parse_tracker_spec(spec)
+    if ts.kind == "none":
+        raise InputError("--tracker none: registration needs a tracker")
+    if rig is None and ts.kind == "sim":
+        raise InputError("--tracker sim needs --rig sim")
+    return make_tracker(ts, rig, seed=seed + 1, igtl={"device": device})
 
 
 def _pointer_points(args, n: int, labels):

@@ -22,7 +22,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--target", required=True, help="target NAME or X,Y,Z (mm, anatomy frame)")
     p.add_argument("-o", "--output", default=None, metavar="DIR",
                    help="report folder (default ./tacter_run_<scenario>_<target>)")
-    p.add_argument("--rig", default="sim", choices=["sim"], help="rig (default: sim)")
+    p.add_argument("--rig", default="sim",
+                   help="rig: 'sim' (simulated rig, default) or 'serial:PORT'")
+    p.add_argument("--tracker", default=None,
+                   help="tracker: sim | none | ndi[:PORT] | igtl:HOST:PORT (default: sim with "
+                        "--rig sim, ndi with a serial rig)")
+    p.add_argument("--registration", default=None, metavar="REG.json",
+                   help="tracker -> robot base registration from 'tacter register' (the "
+                        "tracker is then read in the base frame)")
+
     p.add_argument("--open-loop", action="store_true", help="no tracker, open loop")
     add_planning_args(p)
     p.set_defaults(func=run)
@@ -32,8 +40,7 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
                      sim_dt: float = 1e-3) -> int:
     """Plan, execute on a simulated rig (device step ``sim_dt``, s), write the report; shared
     with ``tacter demo``."""
-    from hardware.sim_rig import SimulatedRig
-    from hardware.sim_tracker import SimulatedTracker
+    from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
     from planners.report import write_report
     from tacter_ctrl.cli.cmd_plan import plan_from_args, print_summary
 
@@ -54,7 +61,9 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
 
     cfg = rig_config(robot)
     start, _ = plan_axis_targets(result.plan.trajectory, cfg)
-    say(f"executing on the simulated rig ({result.plan.trajectory.duration:.1f} s of rig time, "
+    rig_spec = getattr(args, "rig", "sim") or "sim"
+    where = "the simulated rig" if rig_spec == "sim" else f"rig {rig_spec}"
+    say(f"executing on {where} ({result.plan.trajectory.duration:.1f} s of rig time, "
         f"{'open' if open_loop else 'closed'} loop)")
     last = [-1]
 
@@ -64,10 +73,14 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
             last[0] = pct
             say(f"executing {f * 100:3.0f} %")
 
-    rig = SimulatedRig(robot, cfg, seed=sim_seed, dt=sim_dt,
-                       initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
+    tracker_spec = "none" if open_loop else (getattr(args, "tracker", None)
+                                             or default_tracker_spec(rig_spec))
+    check_specs(rig_spec, tracker_spec)
+    rig = make_rig(rig_spec, robot, cfg, seed=sim_seed, sim={"dt": sim_dt},
+                   initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
     with rig:
-        tracker = None if open_loop else SimulatedTracker(rig, seed=sim_seed + 1)
+        tracker = make_tracker(tracker_spec, rig, seed=sim_seed + 1,
+                               registration=getattr(args, "registration", None), robot=robot)
         if tracker is not None:
             tracker.connect()
         try:

@@ -31,6 +31,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tracker", default=None,
                    help="tracker: sim | ndi[:PORT] | igtl:HOST:PORT (default: sim with --rig "
                         "sim, ndi with a serial rig); teleop is closed loop and needs one")
+    p.add_argument("--registration", default=None, metavar="REG.json",
+                   help="tracker -> robot base registration from 'tacter register' (the "
+                        "tracker is then read in the base frame)")
     p.add_argument("--input", default="keyboard",
                    help="'keyboard' (terminal UI) or 'script:FILE' (JSON velocity segments)")
     p.add_argument("--frame", default="base", choices=["base", "camera"],
@@ -137,7 +140,8 @@ def run(args) -> int:
         bridge = IGTLBridge(host, port, anatomy_T_base=pose).connect()
     opts = TeleopOptions(input_timeout=args.timeout)
     with make_rig(rig_spec, robot, cfg, seed=args.seed, initial_positions=start) as rig, \
-            make_tracker(tracker_spec, rig, seed=args.seed + 1) as tracker:
+            make_tracker(tracker_spec, rig, seed=args.seed + 1,
+                         registration=args.registration, robot=robot) as tracker:
         session = TeleopSession(rig, model, tracker, scenario, source, opts, bridge=bridge)
         try:
             if keyboard or args.ui:

@@ -48,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="tacter",
         description="Plan and control TACTER, a tendon-actuated concentric tube robot.",
     )
+    from tacter_ctrl import __version__
+
+    parser.add_argument("--version", action="version", version=f"tacter {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     import tacter_ctrl.cli as pkg
 
@@ -55,6 +58,10 @@ def build_parser() -> argparse.ArgumentParser:
         if info.name.startswith("cmd_"):
             module = importlib.import_module(f"tacter_ctrl.cli.{info.name}")
             module.register(sub)
+    from tacter_ctrl.cli.args import allow_negative_vectors
+
+    for command in sub.choices.values():  # --target -5,0,50, --tip-force -0.1,0,0 everywhere
+        allow_negative_vectors(command)
     for name in SCENARIO_COMMANDS:
         if name in sub.choices:
             for leaf in _leaf_parsers(sub.choices[name]):
