@@ -15,8 +15,7 @@ CasADi, OMPL, trimesh) when first used (PEP 562 ``__getattr__``).
 from __future__ import annotations
 
 from tacter_ctrl.errors import InputError, TacterError
-
-__version__ = "0.1.0"
+from tacter_ctrl.version import __version__
 
 #: public name -> module that defines it (loaded on first use)
 _LAZY = {

@@ -19,7 +19,7 @@ PACKAGES = ("tacter_ctrl", "planners", "estimators", "hardware", "scenarios", "t
 
 #: docs/architecture.md, bottom to top; a group imports only groups of its rank or below
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("tacter_ctrl.fileio", "tacter_ctrl.errors", "scenarios"),
+    ("tacter_ctrl.fileio", "tacter_ctrl.errors", "tacter_ctrl.version", "scenarios"),
     ("tacter_ctrl.yaml_io",),
     ("tacter_ctrl.robot", "tacter_ctrl.sections", "tacter_ctrl.robot_file"),
     ("tacter_ctrl.model",),

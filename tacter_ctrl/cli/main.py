@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="tacter",
         description="Plan and control TACTER, a tendon-actuated concentric tube robot.",
     )
-    from tacter_ctrl import __version__
+    from tacter_ctrl.version import __version__
 
     parser.add_argument("--version", action="version", version=f"tacter {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
