@@ -1,9 +1,9 @@
 """Planning acceptance: shipped phantoms x reachable targets, seeds, dense re-verification,
 the unreachable target, the naive baseline, motion resolution, timing under actuator limits.
 
-Default run: every (phantom, target) pair with one seed. Slow tier: 20 seeds a pair and the
-95 % success rate. Planning time is a benchmark (``benchmarks/bench_planning.py``), not a
-test: a wall-clock bound fails on a busy machine."""
+Default run: five (phantom, target) pairs with one seed. Slow tier: every pair, 20 seeds a
+pair and the 95 % success rate. Planning time is a benchmark
+(``benchmarks/bench_planning.py``), not a test: a wall-clock bound fails on a busy machine."""
 
 from __future__ import annotations
 
@@ -51,8 +51,14 @@ def _sweep(scn, target, seeds):
     return results
 
 
-@pytest.mark.parametrize("scn", SCENARIOS)
-@pytest.mark.parametrize("target", REACHABLE)
+#: The default run's pairs: every target in the typical phantom, and one in each of the others
+#: (the problems other tests build too); the slow tier runs every pair with 20 seeds.
+FAST_PAIRS = (("typical", "sphenoid_ostium"), ("typical", "sphenoid_sinus_center"),
+              ("typical", "sellar_face"), ("narrow", "sellar_face"),
+              ("deviated", "sphenoid_ostium"))
+
+
+@pytest.mark.parametrize("scn, target", FAST_PAIRS)
 def test_reachable_targets_plan_and_reverify(scn, target):
     _sweep(scn, target, FAST_SEEDS)
 
