@@ -14,7 +14,8 @@ from tacter_ctrl.errors import InputError
 def field(tmp_path_factory):
     folder = tmp_path_factory.mktemp("scene")
     sc = load_scenario(write_scene(folder, sphere=((10, -30, 20), 4)))
-    return ClearanceField.build(sc, cache=folder / "cache")
+    # 0.5 mm grid: these tests check semantics on an analytic scene, not the 0.25 mm default
+    return ClearanceField.build(sc, cache=folder / "cache", spacing=0.5e-3)
 
 
 def test_free_space_and_critical_distances(field):

@@ -65,8 +65,11 @@ def _kill_and_resume(tmp_path, targets, kill_after):
     assert len({r[2] for r in after[len(before):]}) == 1   # all by the second run
 
 
+@pytest.mark.slow
 def test_kill_midway_then_resume(tmp_path):
-    """Three queries (the unreachable one is quick), killed after the first."""
+    """Three queries (the unreachable one is quick), killed after the first. (Default run:
+    skipping finished queries on a re-run is ``test_feas_study.test_rerun_skips_finished``;
+    a SIGKILL leaving no workers is ``test_fault_pool.py``.)"""
     _kill_and_resume(tmp_path, ("prepontine_cistern,sphenoid_ostium,sellar_face",), 1)
 
 

@@ -423,7 +423,12 @@ def test_replayed_and_out_of_order_setpoints_are_refused_and_counted(link):
     acks = link.wait(lambda: (a := link.messages(protocol.Ack, n)) and len(a) == 2 and a)
     assert [(a.acked_seq, a.status, a.command_id) for a in acks] == \
         [(5, AckStatus.STALE_SEQ, 2), (4, AckStatus.STALE_SEQ, 3)]
-    reps = [m for m in link.messages(protocol.Fault, n) if m.code == FaultCode.COMMAND_REJECTED]
+    def rejections():
+        return [m for m in link.messages(protocol.Fault, n)
+                if m.code == FaultCode.COMMAND_REJECTED]
+
+    link.wait(lambda: len(rejections()) == 2)       # the reports may trail their ACKs
+    reps = rejections()
     assert len(reps) == 2 and reps[0].severity == Severity.WARNING
     assert link.emu.stale_seq == 2
     assert link.dev.targets[0] == 1000 and link.dev.command_id == 1     # not applied
