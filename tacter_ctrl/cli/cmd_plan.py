@@ -34,22 +34,12 @@ def parse_target(text: str):
 
 def scenario_path(text: str | None):
     """A scenario file path, or the name of a shipped scenario (default: typical)."""
-    from pathlib import Path
+    from tacter_ctrl import workflow
 
-    from tacter_ctrl.anatomy import DEFAULT_SCENARIO, list_shipped_scenarios, shipped_scenario
-
-    if text is None:
-        return shipped_scenario(DEFAULT_SCENARIO)
-    p = Path(text)
-    if p.is_dir():
-        p = p / "scenario.yaml"
-    if p.exists():
-        return p
-    if text in list_shipped_scenarios():
-        return shipped_scenario(text)
-    raise InputError(f"--scenario {text!r}: no such file, and not a shipped scenario "
-                     f"({', '.join(list_shipped_scenarios())})")
-
+    try:
+        return workflow.scenario_path(text)
+    except InputError as exc:
+        raise InputError(f"--{exc}") from None
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("plan", help="plan a collision-free actuation sequence to a target",
