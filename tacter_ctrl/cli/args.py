@@ -37,3 +37,17 @@ def units_hint(values_mm, flag: str) -> str | None:
     given = ",".join(f"{v:g}" for v in vals)
     return (f"note: {flag} {given} is in mm, and every component is below 1 mm; if you meant "
             f"metres, write {flag} {mm}")
+
+
+def add_rig_args(parser: argparse.ArgumentParser, *, tracker_note: str = "") -> None:
+    """The options every command that moves the robot shares: ``--rig``, ``--tracker`` (the
+    factory's spec strings, :mod:`hardware.factory`) and ``--registration``."""
+    parser.add_argument("--rig", default="sim",
+                        help="rig: 'sim' (simulated rig with a perturbed true robot, default) "
+                             "or 'serial:PORT'")
+    parser.add_argument("--tracker", default=None,
+                        help="tracker: sim | none | ndi[:PORT] | igtl:HOST:PORT (default: sim "
+                             "with --rig sim, ndi with a serial rig)" + tracker_note)
+    parser.add_argument("--registration", default=None, metavar="REG.json",
+                        help="tracker -> robot base registration from 'tacter register' (the "
+                             "tracker is then read in the base frame)")

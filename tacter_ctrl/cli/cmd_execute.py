@@ -7,6 +7,7 @@ import argparse
 import json
 import sys
 
+from tacter_ctrl.cli.args import add_rig_args
 from tacter_ctrl.errors import InputError
 
 
@@ -16,15 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "closed on the EM-tracked tip; report final, mean and max tip error "
                        "against the plan (mm).")
     p.add_argument("plan", help="plan file (JSON, from tacter plan)")
-    p.add_argument("--rig", default="sim",
-                   help="rig: 'sim' (simulated rig with a perturbed true robot, default) or "
-                        "'serial:PORT'")
-    p.add_argument("--tracker", default=None,
-                   help="tracker: sim | none | ndi[:PORT] | igtl:HOST:PORT (default: sim with "
-                        "--rig sim, ndi with a serial rig)")
-    p.add_argument("--registration", default=None, metavar="REG.json",
-                   help="tracker -> robot base registration from 'tacter register' (the "
-                        "tracker is then read in the base frame)")
+    add_rig_args(p)
     p.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None,
                    help="close the loop on the EM tracker (default when a tracker is present)")
     p.add_argument("--open-loop", dest="closed_loop", action="store_false",

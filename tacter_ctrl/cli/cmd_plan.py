@@ -34,10 +34,10 @@ def parse_target(text: str):
 
 def scenario_path(text: str | None):
     """A scenario file path, or the name of a shipped scenario (default: typical)."""
-    from tacter_ctrl import workflow
+    from tacter_ctrl.workflow import scenario_path as resolve
 
     try:
-        return workflow.scenario_path(text)
+        return resolve(text)
     except InputError as exc:
         raise InputError(f"--{exc}") from None
 

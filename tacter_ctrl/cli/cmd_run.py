@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from tacter_ctrl.cli.args import add_rig_args
 from tacter_ctrl.errors import InputError
 
 
@@ -22,14 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--target", required=True, help="target NAME or X,Y,Z (mm, anatomy frame)")
     p.add_argument("-o", "--output", default=None, metavar="DIR",
                    help="report folder (default ./tacter_run_<scenario>_<target>)")
-    p.add_argument("--rig", default="sim",
-                   help="rig: 'sim' (simulated rig, default) or 'serial:PORT'")
-    p.add_argument("--tracker", default=None,
-                   help="tracker: sim | none | ndi[:PORT] | igtl:HOST:PORT (default: sim with "
-                        "--rig sim, ndi with a serial rig)")
-    p.add_argument("--registration", default=None, metavar="REG.json",
-                   help="tracker -> robot base registration from 'tacter register' (the "
-                        "tracker is then read in the base frame)")
+    add_rig_args(p)
 
     p.add_argument("--open-loop", action="store_true", help="no tracker, open loop")
     add_planning_args(p)

@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from tacter_ctrl.cli.args import add_rig_args
 from tacter_ctrl.errors import InputError
 
 
@@ -27,13 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "scenario's anatomy, input timeout -> hold.")
     p.add_argument("--scenario", help="scenario file (YAML; anatomy for the virtual fixture) "
                                       "or a shipped phantom's name (typical, narrow, deviated)")
-    p.add_argument("--rig", default="sim", help="rig: sim (default) | serial:PORT")
-    p.add_argument("--tracker", default=None,
-                   help="tracker: sim | ndi[:PORT] | igtl:HOST:PORT (default: sim with --rig "
-                        "sim, ndi with a serial rig); teleop is closed loop and needs one")
-    p.add_argument("--registration", default=None, metavar="REG.json",
-                   help="tracker -> robot base registration from 'tacter register' (the "
-                        "tracker is then read in the base frame)")
+    add_rig_args(p, tracker_note="; teleop is closed loop and needs one")
     p.add_argument("--input", default="keyboard",
                    help="'keyboard' (terminal UI) or 'script:FILE' (JSON velocity segments)")
     p.add_argument("--frame", default="base", choices=["base", "camera"],
