@@ -23,7 +23,7 @@ def main(argv=None) -> None:
     from hardware.sim_rig import SimulatedRig
     from hardware.sim_tracker import SimulatedTracker
     from tacter_ctrl.control.executor import execute_plan, plan_axis_targets
-    from tacter_ctrl.control.trajectories import paper_configurations
+    from tacter_ctrl.experiments.trajectories import paper_configurations
     from tacter_ctrl.model import TactModel
     from tacter_ctrl.robot_file import load_robot
 

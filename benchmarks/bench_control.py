@@ -82,7 +82,7 @@ def main() -> None:
     _anatomy_loop(robot, model, cfg, a, z, start)
     from tacter_ctrl.control.executor import plan_axis_targets
     from tacter_ctrl.control.reconfigure import RollScheduler
-    from tacter_ctrl.control.trajectories import paper_configurations
+    from tacter_ctrl.experiments.trajectories import paper_configurations
 
     plan = paper_configurations(model, n_poses=30)["OB-IF-R"].trajectory
     tg, _ = plan_axis_targets(plan, cfg)
@@ -120,12 +120,12 @@ def _anatomy_loop(robot, model, cfg, a, z, start, n: int = 300) -> None:
     """Closed loop in the typical phantom, straight robot 0.4-0.7 mm from a margin (the virtual
     fixture evaluates the body clearance twice a tick): the combined slack grid against the
     per-structure exact field (the baseline, what the fixture used before)."""
-    from estimators.tip_model import TipKinematics
     from hardware.sim_rig import SimulatedRig
     from hardware.sim_tracker import SimulatedTracker
     from tacter_ctrl.anatomy import load_scenario, shipped_scenario
     from tacter_ctrl.control.controller import TipController
     from tacter_ctrl.control.loop import ClosedLoop, clearance_function
+    from tacter_ctrl.model.rig_space import TipKinematics
 
     kin = TipKinematics.from_rig_config(model, cfg)
     fast = clearance_function(kin, load_scenario(shipped_scenario("typical")))

@@ -15,7 +15,7 @@ still during a tracker dropout. Measurements, one update each with its own h, H 
 
 * encoders: ``z = a`` (1 kHz frames; the quantisation and backlash as noise);
 * tension sensors: ``z = k T(a) + tb``, ``T(a)`` the nominal model's tensions at these strokes
-  (``estimators.tip_model``), R grows with T (friction hysteresis);
+  (``tacter_ctrl.model.rig_space``), R grows with T (friction hysteresis);
 * EM tip: ``z = p(a(t_s)) + b`` at the sample time ``t_s`` (latency compensation: the axis
   positions at ``t_s`` come from the estimator's own history; the correction is applied now,
   the axis error being the same then and now since the encoders track the motion exactly),
@@ -38,7 +38,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from estimators.base import EstimatorError, EstimatorState, TipEstimator
-from estimators.tip_model import TipKinematics
+from tacter_ctrl.model.rig_space import TipKinematics
 
 __all__ = ["EKFTipEstimator", "EstimatorOptions", "UKFTipEstimator", "make_estimator"]
 

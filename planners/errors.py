@@ -1,25 +1,18 @@
-"""Exceptions of the planners package (all :class:`tacter_ctrl.errors.TacterError`)."""
+"""Exceptions of the planners package (all :class:`tacter_ctrl.errors.TacterError`).
+
+:class:`PlanFileError` lives in :mod:`tacter_ctrl.errors` (plan files are read below the
+planners, by :mod:`tacter_ctrl.plans`); it is re-exported here.
+"""
 
 from __future__ import annotations
 
-from tacter_ctrl.errors import InputError, TacterError
+from tacter_ctrl.errors import InputError, PlanFileError, TacterError
+
+__all__ = ["PlanFileError", "PlanTargetError", "PlanningError"]
 
 
 class PlanningError(TacterError):
     """A planning request that cannot be served (unreachable target, no plan in time)."""
-
-
-class PlanFileError(InputError):
-    """A plan file that is missing, malformed or of another schema version.
-
-    Parameters
-    ----------
-    source : str, file path;  problem : str, what is wrong and how to fix it.
-    """
-
-    def __init__(self, source: str, problem: str):
-        self.source, self.problem = source, problem
-        super().__init__(f"{source}: {problem}")
 
 
 class PlanTargetError(InputError):

@@ -1,5 +1,5 @@
 """Plan to a target end to end: OMPL query, shortcutting, dense re-verification, follow-the-
-leader metric, time parameterisation, :class:`~planners.plan_file.Plan`.
+leader metric, time parameterisation, :class:`~tacter_ctrl.plans.Plan`.
 
 ``plan(problem, planner="RRTConnect", seed=1, time_limit=5.0) -> PlanResult``.
 """
@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planners.plan_file import BASE_AXES, Plan, PlanStats, Trajectory
 from planners.planner import (
     DEFAULT_PLANNER,
     DEFAULT_TIME_LIMIT,
@@ -24,6 +23,7 @@ from planners.planner import (
 from planners.postprocess import dense_samples, ftl_deviation, verify
 from planners.problem import PlanningProblem
 from planners.timing import axis_limits, axis_positions, time_parameterize
+from tacter_ctrl.plans.types import BASE_AXES, Plan, PlanStats, Trajectory
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,9 +131,7 @@ def low_effort_goals(problem: PlanningProblem) -> np.ndarray:
         r = solver.solve(ik)
         if not r.success:
             continue
-        c = r.coordinates
-        cands.append([c["base_insertion"], c["base_roll"], c["tension:outer"],
-                      c["tension:inner_left/inner_right"], c["translation:inner"]])
+        cands.append(problem.fk.coords.vector(r.coordinates, sp.names))
     Q = np.clip(np.array(cands), sp.lo, sp.hi) if cands else np.zeros((0, 5))
     if len(Q):
         slack, tip, _, _ = ck.evaluate(Q)
@@ -233,7 +231,8 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
     tensions[:, fk.i_right] = np.maximum(-Q[:, 3], 0.0)
     traj = Trajectory(t=t, q=Q, tensions=tensions, strokes=ver.strokes, counts=counts,
                       tip=ver.tip, tip_base=ver.tip_base, min_clearance=ver.slack,
-                      tendon_names=tuple(robot.tendon_names), axis_names=tuple(lim.names))
+                      q_names=problem.space.names, tendon_names=tuple(robot.tendon_names),
+                      axis_names=tuple(lim.names))
     u = problem.space.to_u(res.path)
     stats = PlanStats(
         planning_time=res.planning_time, total_time=0.0,

@@ -212,16 +212,14 @@ def compute_goals(env, point: np.ndarray, tol: float) -> GoalSet:
                   "base_roll": (space.lo[1], space.hi[1])}
         if frac is not None:
             t = lo_tr + frac * (hi_tr - lo_tr)
-            bounds["translation:inner"] = (t, t)
+            bounds[space.names[4]] = (t, t)
         pb = IKProblem.in_anatomy(point, T0, free=("tensions", "translations", "base_insertion",
                                                     "base_roll"), bounds=bounds)
         r = solver.solve(pb)
         if not r.success:
             reasons.append(r.reason)
             continue
-        c = r.coordinates
-        q = np.array([c["base_insertion"], c["base_roll"], c["tension:outer"],
-                      c["tension:inner_left/inner_right"], c["translation:inner"]])
+        q = env.fk.coords.vector(r.coordinates, space.names)
         for off in GOAL_ROLL_OFFSETS:
             qq = q.copy()
             qq[1] = (qq[1] + off + math.pi) % (2 * math.pi) - math.pi

@@ -28,7 +28,6 @@ from pathlib import Path
 
 import numpy as np
 
-from planners.plan_file import save_plan
 from tacter_ctrl.anatomy.palette import (
     EXECUTED_TIP,
     MARGIN,
@@ -38,6 +37,7 @@ from tacter_ctrl.anatomy.palette import (
     hex_rgb,
     role_color,
 )
+from tacter_ctrl.plans import save_plan
 
 #: Robot bodies drawn at key times (static pictures and 3D view).
 SNAPSHOTS = 5

@@ -1,6 +1,7 @@
 """Configuration space of the planner and the batched forward kinematics over it.
 
-Configuration ``q`` (SI, :data:`planners.plan_file.Q_NAMES`): base insertion (m), base roll
+Configuration ``q`` (SI, :data:`tacter_ctrl.plans.types.Q_NAMES`, the names of
+:mod:`tacter_ctrl.plans.coordinates`): base insertion (m), base roll
 (rad), outer tension (N), signed inner tension (N; > 0 loads ``inner_left``, < 0 loads
 ``inner_right``), inner translation (m). Inner rotation would be a sixth coordinate when the
 robot file lets the inner tube rotate; TACTER's file fixes it (``rotation_deg: [0, 0]``) and
@@ -24,9 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.errors import PlanningError
-from planners.plan_file import Q_NAMES
-from tacter_ctrl.ik.problem import tendon_pairs
 from tacter_ctrl.model import TactModel, pack
+from tacter_ctrl.plans.coordinates import CoordinateMap, tendon_pairs
 
 #: Warp exponent of the signed inner tension (1: linear).
 INNER_TENSION_WARP = 3.0
@@ -64,6 +64,15 @@ class BatchFK:
             raise PlanningError(f"robot {robot.name!r}: expected one antagonistic tendon pair "
                                 f"on the inner tube, found {len(pairs)}")
         self.i_left, self.i_right = pairs[0]
+        #: the one coordinate map (planner q <-> packed model inputs)
+        self.coords = CoordinateMap(robot)
+        #: the configuration's names (TACTER: :data:`Q_NAMES`), planner column order
+        self.q_names = self.coords.q_names
+        kinds = tuple(self.coords.coordinate(n).kind for n in self.q_names)
+        if kinds != ("base_insertion", "base_roll", "tension", "pair", "translation"):
+            raise PlanningError(f"robot {robot.name!r}: configuration {self.q_names} is not "
+                                "(base insertion, base roll, outer tension, signed inner "
+                                "tension, inner translation)")
         self.i_outer = next(j for j in range(3) if j not in pairs[0])
         lo, hi = inner.translation
         acts = [model.actuation(translations={inner.name: t}) for t in (lo, 0.5 * (lo + hi), hi)]
@@ -84,17 +93,7 @@ class BatchFK:
 
     def packed(self, q: np.ndarray) -> np.ndarray:
         """(n_q, k) packed model inputs of configurations ``q`` (k, 5)."""
-        q = np.atleast_2d(q)
-        P = np.repeat(self.q_template[:, None], len(q), axis=1)
-        n_t = len(self.robot.tendons)
-        P[self.i_outer] = q[:, 2]
-        P[self.i_left] = np.maximum(q[:, 3], 0.0)
-        P[self.i_right] = np.maximum(-q[:, 3], 0.0)
-        P[n_t + 1] = q[:, 4]
-        base = n_t + 2 * len(self.robot.tubes)
-        P[base] = q[:, 0]
-        P[base + 1] = q[:, 1]
-        return P
+        return self.coords.pack(np.atleast_2d(q), self.q_names, self.q_template)
 
     def evaluate(self, q: np.ndarray):
         """Forward kinematics of configurations ``q`` (k, 5), SI.
@@ -137,7 +136,7 @@ class PlanningSpace:
 
     Attributes
     ----------
-    names : tuple of str — :data:`Q_NAMES`.
+    names : tuple of str — the configuration's names (TACTER: :data:`Q_NAMES`).
     lo, hi : (5,) float — bounds, SI.
     lever : (5,) float — mm of largest body motion per SI unit of each coordinate.
     """
@@ -210,4 +209,4 @@ def make_space(fk: BatchFK, insertion_range, roll_range=(-math.pi, math.pi), n_s
     span = np.maximum(np.abs(lo), np.abs(hi))
     span = np.where(span > 0, span, 1.0)
     power = np.array([1.0, 1.0, 1.0, INNER_TENSION_WARP, 1.0])
-    return PlanningSpace(tuple(Q_NAMES), lo, hi, lever, power, span)
+    return PlanningSpace(tuple(fk.q_names), lo, hi, lever, power, span)

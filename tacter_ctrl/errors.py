@@ -36,3 +36,16 @@ class InputError(TacterError):
 
 class SolverError(TacterError):
     """A numerical solve that did not converge after every fallback."""
+
+
+class PlanFileError(InputError):
+    """A plan file that is missing, malformed or of another schema version.
+
+    Parameters
+    ----------
+    source : str, file path;  problem : str, what is wrong and how to fix it.
+    """
+
+    def __init__(self, source: str, problem: str):
+        self.source, self.problem = source, problem
+        super().__init__(f"{source}: {problem}")

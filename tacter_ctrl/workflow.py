@@ -139,7 +139,7 @@ def plan_to(scenario, target, *, planner: str | None = None, seed: int = 1,
 
     Returns
     -------
-    planners.plan_file.Plan
+    tacter_ctrl.plans.Plan
         ``plan.success`` False (with ``plan.reason``) when no plan was found; SI inside.
 
     Raises
@@ -210,7 +210,7 @@ def execute(plan, *, rig: Any = "sim", tracker: Any = None, closed_loop: bool | 
 
     Parameters
     ----------
-    plan : Plan (from :func:`plan_to` or :func:`planners.plan_file.load_plan`), successful.
+    plan : Plan (from :func:`plan_to` or :func:`tacter_ctrl.plans.load_plan`), successful.
     rig : spec string (``"sim"``, ``"serial:PORT"``; built, started at the plan's first
         sample when simulated, connected and closed here) or a connected Rig.
     tracker : spec string (``"sim"``, ``"none"``, ``"ndi[:PORT]"``, ``"igtl:HOST:PORT"``), a
@@ -329,7 +329,7 @@ class RunReport:
         from planners.report import write_report
 
         if self.plan.trajectory is None:
-            from planners.plan_file import save_plan
+            from tacter_ctrl.plans import save_plan
 
             folder = Path(folder)
             folder.mkdir(parents=True, exist_ok=True)

@@ -57,7 +57,7 @@ def rig_cfg(robot):
 @pytest.fixture(scope="session")
 def paper_plans(model):
     """The paper's twelve validation configurations as plans (``paper_configurations``)."""
-    from tacter_ctrl.control.trajectories import paper_configurations
+    from tacter_ctrl.experiments.trajectories import paper_configurations
 
     return paper_configurations(model)
 

@@ -157,7 +157,7 @@ def test_closed_loop_through_the_bench_and_in_process(bench, robot, model, rig_c
     from hardware.sim_rig import SimulatedRig
     from hardware.sim_tracker import SimulatedTracker
     from tacter_ctrl.control.executor import execute_plan
-    from tacter_ctrl.control.trajectories import paper_configurations
+    from tacter_ctrl.experiments.trajectories import paper_configurations
 
     pty, port, truth_file = bench
     plan = paper_configurations(model, n_poses=10, duration=3.0)["OS-IN-L"]

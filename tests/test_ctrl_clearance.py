@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from tolerances_ctrl import FIXTURE_VS_EXACT_M
 
-from estimators.tip_model import TipKinematics
 from tacter_ctrl.control.loop import clearance_function
+from tacter_ctrl.model.rig_space import TipKinematics
 
 
 @pytest.fixture(scope="module")

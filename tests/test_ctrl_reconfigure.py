@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from tolerances_ctrl import RETIME_PREDICTED_M, SLACK_TRACK_M
 
-from estimators.tip_model import TipKinematics
 from tacter_ctrl.control.controller import TipController
 from tacter_ctrl.control.executor import plan_axis_targets
 from tacter_ctrl.control.reconfigure import RollScheduler
+from tacter_ctrl.model.rig_space import TipKinematics
 
 #: off-plane model error of the simulated true robot at the start of an R trajectory (m)
 BIAS = np.array([-1.0e-3, -1.49e-3, 0.45e-3])

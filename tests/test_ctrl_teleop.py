@@ -84,7 +84,7 @@ def test_clearance_fixture_slows_then_stops(env):
     """A wall 1.5 mm ahead of the tip in +x: the step scale falls inside ``slow_clearance``
     and the tip stops before the margin (clearance never below the stop level)."""
     robot, model, cfg = env
-    from estimators.tip_model import TipKinematics
+    from tacter_ctrl.model.rig_space import TipKinematics
 
     kin = TipKinematics.from_rig_config(model, cfg)
     a0 = np.array([_start(cfg)[n] for n in cfg.axis_names])

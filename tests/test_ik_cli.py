@@ -75,6 +75,6 @@ def test_workspace_writes_csv_and_plots(tmp_path, capsys):
     y_plane = np.array([float(r["y_mm"]) for r in rows if r["set"] == "plane"])
     assert np.all(np.abs(y_plane) < 1e-9)
     assert 20 < z.min() and z.max() <= 90.0 + 1e-6  # tip within the robot's reach
-    assert "translation_inner_mm" in rows[0]
+    assert "inner_translation_mm" in rows[0]  # the plan file's column key
     with open(tmp_path / "workspace_points.csv", "rb") as fh:
         assert fh.read(4) == b"set,"

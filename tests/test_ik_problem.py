@@ -39,7 +39,7 @@ def test_negative_weight():
 
 def test_unknown_free_name_lists_known(robot, solver):
     with pytest.raises(InputError, match=r"free: unknown input 'tension:middle'.*"
-                                         r"tension:inner_left/inner_right"):
+                                         r"signed_inner_tension"):
         solver.solve(IKProblem(target=TARGET, free=("tensions", "tension:middle")))
 
 
@@ -73,18 +73,21 @@ def test_bad_base_pose():
 def test_pairs_and_coordinates(robot):
     assert tendon_pairs(robot) == [(1, 2)]
     names = [c.name for c in coordinates(robot)]
-    assert names == ["tension:outer", "tension:inner_left/inner_right", "translation:inner",
-                     "rotation:outer", "rotation:inner", "base_insertion", "base_roll"]
+    assert names == ["outer_tension", "signed_inner_tension", "inner_translation",
+                     "outer_rotation", "inner_rotation", "base_insertion", "base_roll"]
     pair = coordinates(robot)[1]
     assert (pair.lo, pair.hi) == (-7.7, 7.7)
 
 
 def test_free_by_tendon_name_selects_pair(robot):
-    lay = resolve(robot, IKProblem(target=TARGET, free=("tension:inner_right",)))
-    assert [c.name for c in lay.free_coordinates] == ["tension:inner_left/inner_right"]
+    # the earlier IK names stay aliases of the one name
+    for alias in ("tension:inner_right", "tension:inner_left/inner_right",
+                  "signed_inner_tension"):
+        lay = resolve(robot, IKProblem(target=TARGET, free=(alias,)))
+        assert [c.name for c in lay.free_coordinates] == ["signed_inner_tension"]
     lay = resolve(robot, IKProblem(target=TARGET, free="tensions, base_roll"))
     assert [c.name for c in lay.free_coordinates] == [
-        "tension:outer", "tension:inner_left/inner_right", "base_roll"]
+        "outer_tension", "signed_inner_tension", "base_roll"]
 
 
 def test_signed_pair_convention(robot):

@@ -23,6 +23,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("tacter_ctrl.yaml_io",),
     ("tacter_ctrl.robot", "tacter_ctrl.sections", "tacter_ctrl.robot_file"),
     ("tacter_ctrl.model",),
+    ("tacter_ctrl.plans",),
     ("tacter_ctrl.anatomy",),
     ("tacter_ctrl.ik",),
     ("hardware",),
@@ -36,7 +37,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 )
 RANK = {g: r for r, groups in enumerate(LAYERS) for g in groups}
 #: the layers that must never see the workflow or the CLI (issue 15's acceptance)
-LOWER = ("tacter_ctrl.model", "tacter_ctrl.anatomy", "tacter_ctrl.ik", "planners", "estimators",
+LOWER = ("tacter_ctrl.model", "tacter_ctrl.plans", "tacter_ctrl.anatomy", "tacter_ctrl.ik",
+         "planners", "estimators",
          "hardware", "tacter_ctrl.robot", "tacter_ctrl.sections", "tacter_ctrl.robot_file",
          "tacter_ctrl.fileio", "tacter_ctrl.errors", "tacter_ctrl.yaml_io", "tacter_ctrl.control",
          "tacter_ctrl.experiments")

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from planners.plan_file import load_plan
 from tacter_ctrl.cli.main import main
+from tacter_ctrl.plans import load_plan
 
 
 def test_plan_cli_json(tmp_path, capsys):

@@ -9,9 +9,9 @@ import pytest
 from tolerances_plan import ROUNDTRIP
 
 from planners.errors import PlanFileError, PlanTargetError
-from planners.plan_file import PLAN_SCHEMA_VERSION, load_plan, save_plan
 from tacter_ctrl.anatomy import shipped_scenario
 from tacter_ctrl.errors import TacterError
+from tacter_ctrl.plans import PLAN_SCHEMA_VERSION, load_plan, save_plan
 
 
 @pytest.fixture(scope="module")

@@ -39,9 +39,9 @@ def run(args) -> int:
 
     from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
     from hardware.rig_config import rig_config
-    from planners.plan_file import load_plan
     from tacter_ctrl.control.executor import execute_plan, plan_axis_targets
     from tacter_ctrl.model import TactModel
+    from tacter_ctrl.plans import load_plan
     from tacter_ctrl.robot_file import load_robot
 
     if args.no_tracker and args.tracker not in (None, "none"):

@@ -38,7 +38,7 @@ def register(subparsers) -> None:
                    help="weight of the direction against the redundancy cost (default 1)")
     p.add_argument("--free", metavar="NAME,...",
                    help="free inputs: tensions, translations, rotations, base_insertion, "
-                   "base_roll or single names such as translation:inner (default: tensions, "
+                   "base_roll or single names such as inner_translation (default: tensions, "
                    "translations, rotations, base_roll)")
     p.add_argument("--insertion-range", metavar="LO,HI",
                    help="base insertion range, mm (default 0,0: fixed)")

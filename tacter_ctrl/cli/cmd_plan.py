@@ -113,7 +113,7 @@ def print_summary(result, out=None) -> None:
 
 def run(args) -> int:
     from planners.pipeline import summary
-    from planners.plan_file import save_plan
+    from tacter_ctrl.plans import save_plan
 
     def progress(msg):
         if not args.json:

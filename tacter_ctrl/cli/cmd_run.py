@@ -42,7 +42,7 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     print_summary(result)
     if not result.success:
         out_dir.mkdir(parents=True, exist_ok=True)
-        from planners.plan_file import save_plan
+        from tacter_ctrl.plans import save_plan
 
         save_plan(result.plan, out_dir / "plan.json")
         print(f"no plan: nothing executed (plan file {out_dir / 'plan.json'})")

@@ -77,7 +77,7 @@ class ControlStep:
 
 
 class TipController:
-    """Resolved-rate tip controller on :class:`estimators.tip_model.TipKinematics`.
+    """Resolved-rate tip controller on :class:`tacter_ctrl.model.rig_space.TipKinematics`.
 
     Parameters
     ----------

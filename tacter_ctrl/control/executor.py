@@ -39,6 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tacter_ctrl.errors import TacterError
+from tacter_ctrl.plans.coordinates import axis_coordinate_name
 
 __all__ = ["ExecutionError", "ExecutionOptions", "ExecutionResult", "execute_plan",
            "plan_axis_targets"]
@@ -190,7 +191,7 @@ def plan_axis_targets(trajectory, cfg, slack_margin: float = 0.0):
             x = tr.strokes[:, j] + comp * T
             x = np.where(T <= 1e-9, x - slack_margin, x)
         elif ax.kind == "translation":
-            key = f"{ax.target}_translation"
+            key = axis_coordinate_name(ax.kind, ax.target)
             if key not in q_names:
                 raise ExecutionError(f"the rig has axis {ax.name!r} but the plan has no "
                                      f"{key!r} column")
@@ -207,8 +208,8 @@ def plan_axis_targets(trajectory, cfg, slack_margin: float = 0.0):
             notes.append(f"{ax.name}: plan leaves the axis travel [{lo * 1e3:.3f}, "
                          f"{hi * 1e3:.3f}] by up to {worst * 1e3:.3f} (mm or mrad); clamped")
         out[:, i] = np.clip(x, lo, hi)
-    for key in ("base_insertion", "base_roll", "inner_translation"):
-        if key in q_names and key not in used:
+    for key in q_names:
+        if not key.endswith("_tension") and key not in used:
             col = tr.q[:, q_names.index(key)]
             if np.ptp(col) > 1e-9 or abs(col[0]) > 1e-9:
                 raise ExecutionError(f"the plan moves {key} but the rig has no {key!r} axis; "
@@ -225,7 +226,7 @@ def execute_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None
 
     Parameters
     ----------
-    plan : planners.plan_file.Plan (or anything with ``.trajectory``, ``.scenario``).
+    plan : tacter_ctrl.plans.Plan (or anything with ``.trajectory``, ``.scenario``).
     rig : connected :class:`hardware.interfaces.Rig`.
     model : TactModel of the nominal robot.
     tracker : connected Tracker or None.

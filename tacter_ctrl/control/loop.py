@@ -15,8 +15,8 @@ import math
 import numpy as np
 
 from estimators.kalman import make_estimator
-from estimators.tip_model import TipKinematics
 from tacter_ctrl.control.controller import ControllerOptions, TipController
+from tacter_ctrl.model.rig_space import TipKinematics
 
 __all__ = ["AnatomyClearance", "ClosedLoop", "clearance_function"]
 

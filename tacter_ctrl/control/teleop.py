@@ -255,7 +255,7 @@ class TeleopSession:
         self.source = source
         self.bridge = bridge
         self.bridge_period = bridge_period
-        from estimators.tip_model import TipKinematics
+        from tacter_ctrl.model.rig_space import TipKinematics
 
         kin = TipKinematics.from_rig_config(model, rig.cfg)
         if clearance is None and scenario is not None:

@@ -20,6 +20,11 @@ from tacter_ctrl.experiments.errors import ExperimentError
 
 INNER_STATES = ("IN", "IH", "IF")
 
+#: The paper's configuration table: inner translation (m) per outer state (OS straight, OB
+#: bent) for IN / IH / IF (fully sheathed, half, fully translated). The one copy, used by
+#: :func:`paper13` and :func:`tacter_ctrl.experiments.trajectories.paper_configurations`.
+PAPER_TRANSLATIONS = {"OS": (0.0, 15.90e-3, 30.22e-3), "OB": (0.0, 15.28e-3, 30.36e-3)}
+
 
 @dataclass(frozen=True)
 class Configuration:
@@ -116,15 +121,14 @@ class Protocol:
 
 def paper13() -> Protocol:
     """The paper's thirteen configurations (OS/OB x IN/IH/IF x L/R, plus the inner alone)."""
-    mm = 1e-3
-    trans = {False: (0.0, 15.90 * mm, 30.22 * mm), True: (0.0, 15.28 * mm, 30.36 * mm)}
     confs = []
     for bent in (False, True):
-        for state, t in zip(INNER_STATES, trans[bent], strict=True):
+        for state, t in zip(INNER_STATES, PAPER_TRANSLATIONS["OB" if bent else "OS"],
+                            strict=True):
             for side in ("L", "R"):
                 confs.append(Configuration(f"{'OB' if bent else 'OS'}-{state}-{side}", bent,
                                            state, side, t))
-    confs.append(Configuration("IO-L", False, "IO", "L", 30.22 * mm))
+    confs.append(Configuration("IO-L", False, "IO", "L", PAPER_TRANSLATIONS["OS"][2]))
     notes = (
         "Inner robot alone (IO-L): on the bench the outer robot is removed; a rig that cannot "
         "remove it runs IO-L with the inner robot fully translated and the outer tendon slack, "

@@ -5,32 +5,42 @@ is robot-independent data checked for shape and finiteness when built; :func:`re
 checks it against a robot (free-variable names, bounds from the robot file) and lays out the
 decision variables the solver works with.
 
-Decision variables ("coordinates")
+Decision variables ("coordinates", :mod:`tacter_ctrl.plans.coordinates`: one name per degree
+of freedom, shared with the planner, the plan file and the rig)
 ----------------------------------
-* ``tension:<name>`` : one per tendon, N, in [0, max_tension] -- except
-* ``tension:<a>/<b>`` : one **signed** variable per antagonistic pair (two tendons of the same
-  tube at opposite angles and equal offsets): value > 0 loads ``a`` (the first in the robot
-  file), value < 0 loads ``b`` with tension ``-value``; at most one tendon of a pair is ever
-  loaded. TACTER: ``tension:inner_left/inner_right`` (> 0 -> inner_left, < 0 -> inner_right).
-* ``translation:<tube>`` (m) for every tube but the outermost, ``rotation:<tube>`` (rad),
+* ``<tendon>_tension`` : one per tendon, N, in [0, max_tension] -- except
+* ``signed_<tube>_tension`` : one **signed** variable per antagonistic pair (two tendons of
+  the same tube at opposite angles and equal offsets): value > 0 loads the first in the robot
+  file, value < 0 the second with tension ``-value``; at most one tendon of a pair is ever
+  loaded. TACTER: ``signed_inner_tension`` (> 0 -> inner_left, < 0 -> inner_right).
+* ``<tube>_translation`` (m) for every tube but the outermost, ``<tube>_rotation`` (rad),
   ``base_insertion`` (m), ``base_roll`` (rad).
 
 Free-variable names accepted in :attr:`IKProblem.free`: the groups ``tensions``,
 ``translations``, ``rotations``, ``base_insertion``, ``base_roll``, or single coordinates by
-their names above (a pair also by either tendon name, e.g. ``tension:inner_left``).
+their names above or their aliases (the earlier ``tension:outer``,
+``tension:inner_left/inner_right``, a pair by either tendon, ``tension:inner_left``,
+``translation:inner``, ``rotation:inner``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from tacter_ctrl.errors import InputError
 from tacter_ctrl.model.actuation import Actuation, make_actuation_arrays
+from tacter_ctrl.plans.coordinates import (  # noqa: F401 (re-exported)
+    DEFAULT_INSERTION_RANGE,
+    DEFAULT_ROLL_RANGE,
+    Coordinate,
+    coordinates,
+    tendon_pairs,
+)
 from tacter_ctrl.robot import Robot
 
 #: Groups of coordinates accepted in ``free``.
@@ -39,11 +49,6 @@ GROUPS = ("tensions", "translations", "rotations", "base_insertion", "base_roll"
 #: Default free inputs: everything TACTER's rig can move plus the hand-held roll.
 DEFAULT_FREE = ("tensions", "translations", "rotations", "base_roll")
 
-#: Default base-roll range, rad.
-DEFAULT_ROLL_RANGE = (-math.pi, math.pi)
-
-#: Default base-insertion range, m: fixed unless the problem (scenario) gives bounds.
-DEFAULT_INSERTION_RANGE = (0.0, 0.0)
 
 
 def _vec3(name: str, value, allow_none: bool = False) -> np.ndarray | None:
@@ -217,24 +222,6 @@ class IKProblem:
 
 
 @dataclass(frozen=True)
-class Coordinate:
-    """One scalar input the solver can move.
-
-    ``indices`` into the packed q (see :func:`tacter_ctrl.model.pack`), ``kind`` one of
-    tension, pair, translation, rotation, base_insertion, base_roll; ``lo``/``hi`` bounds (SI;
-    for a pair ``lo = -max(b)``, ``hi = max(a)``); ``scale`` the nominal magnitude the solver
-    divides by.
-    """
-
-    name: str
-    kind: str
-    indices: tuple[int, ...]
-    lo: float
-    hi: float
-    scale: float
-
-
-@dataclass(frozen=True)
 class Layout:
     """The problem resolved against a robot: every coordinate, which are free, the fixed q."""
 
@@ -274,66 +261,6 @@ class Layout:
         return q
 
 
-def tendon_pairs(robot: Robot, tol: float = 1e-9) -> list[tuple[int, int]]:
-    """Antagonistic pairs: tendons of one tube at opposite angles with equal offsets.
-
-    Returns (first, second) global tendon indices, first in robot-file order; each tendon is in
-    at most one pair (greedy, file order).
-    """
-    tt = robot.tendon_tube
-    tds = robot.tendons
-    used: set[int] = set()
-    out = []
-    for a in range(len(tds)):
-        if a in used:
-            continue
-        for b in range(a + 1, len(tds)):
-            if b in used or tt[a] != tt[b]:
-                continue
-            pa, pb = tds[a].position, tds[b].position
-            if np.linalg.norm(pa + pb) <= tol * max(1.0, float(np.linalg.norm(pa))) and \
-                    np.linalg.norm(pa) > 0:
-                out.append((a, b))
-                used |= {a, b}
-                break
-    return out
-
-
-def coordinates(robot: Robot) -> tuple[Coordinate, ...]:
-    """Every coordinate of ``robot`` with its robot-file bounds (roll/insertion: defaults)."""
-    n_t = len(robot.tendons)
-    n_tubes = len(robot.tubes)
-    tds = robot.tendons
-    pairs = tendon_pairs(robot)
-    paired = {j for p in pairs for j in p}
-    first = {a: b for a, b in pairs}
-    out = []
-    for j, td in enumerate(tds):
-        if j in first:
-            b = first[j]
-            out.append(Coordinate(f"tension:{td.name}/{tds[b].name}", "pair", (j, b),
-                                  -tds[b].max_tension, td.max_tension,
-                                  max(td.max_tension, tds[b].max_tension)))
-        elif j not in paired:
-            out.append(Coordinate(f"tension:{td.name}", "tension", (j,), 0.0, td.max_tension,
-                                  td.max_tension))
-    for k, tube in enumerate(robot.tubes):
-        if k == 0:
-            continue
-        lo, hi = tube.translation
-        out.append(Coordinate(f"translation:{tube.name}", "translation", (n_t + k,), lo, hi,
-                              max(hi - lo, 1e-3)))
-    for k, tube in enumerate(robot.tubes):
-        lo, hi = tube.rotation
-        out.append(Coordinate(f"rotation:{tube.name}", "rotation", (n_t + n_tubes + k,), lo, hi,
-                              max(hi - lo, 1.0)))
-    base = n_t + 2 * n_tubes
-    out.append(Coordinate("base_insertion", "base_insertion", (base,),
-                          *DEFAULT_INSERTION_RANGE, 1e-2))
-    out.append(Coordinate("base_roll", "base_roll", (base + 1,), *DEFAULT_ROLL_RANGE, math.pi))
-    return tuple(out)
-
-
 def _select(robot: Robot, coords: tuple[Coordinate, ...], names: tuple[str, ...]) -> set[int]:
     group_kinds = {"tensions": ("tension", "pair"), "translations": ("translation",),
                    "rotations": ("rotation",), "base_insertion": ("base_insertion",),
@@ -343,11 +270,7 @@ def _select(robot: Robot, coords: tuple[Coordinate, ...], names: tuple[str, ...]
         if name in group_kinds:
             chosen |= {i for i, c in enumerate(coords) if c.kind in group_kinds[name]}
             continue
-        hit = [i for i, c in enumerate(coords) if c.name == name]
-        if not hit and name.startswith("tension:"):
-            tname = name.split(":", 1)[1]
-            hit = [i for i, c in enumerate(coords)
-                   if c.kind == "pair" and tname in c.name.split(":", 1)[1].split("/")]
+        hit = [i for i, c in enumerate(coords) if c.answers_to(name)]
         if not hit:
             known = list(dict.fromkeys(list(GROUPS) + [c.name for c in coords]))
             raise InputError(f"free: unknown input {name!r}; known: {', '.join(known)}")
@@ -366,14 +289,8 @@ def resolve(robot: Robot, problem: IKProblem) -> Layout:
     """
     coords = list(coordinates(robot))
     chosen = _select(robot, tuple(coords), problem.free)
-    names = {c.name: i for i, c in enumerate(coords)}
     for key, (lo, hi) in problem.bounds.items():
-        idx = names.get(key)
-        if idx is None:
-            hit = [i for i, c in enumerate(coords) if c.kind == "pair"
-                   and key.startswith("tension:")
-                   and key.split(":", 1)[1] in c.name.split(":", 1)[1].split("/")]
-            idx = hit[0] if hit else None
+        idx = next((i for i, c in enumerate(coords) if c.answers_to(key)), None)
         if idx is None:
             raise InputError(f"bounds: unknown input {key!r}; known: "
                              f"{', '.join(c.name for c in coords)}")
@@ -386,7 +303,7 @@ def resolve(robot: Robot, problem: IKProblem) -> Layout:
                 raise InputError(f"bounds[{key!r}]: ({lo:g}, {hi:g}) does not overlap the "
                                  f"robot file's range ({c.lo:g}, {c.hi:g}) in {robot.source}")
         scale = c.scale if c.kind != "base_insertion" else max(new_hi - new_lo, 1e-3)
-        coords[idx] = Coordinate(c.name, c.kind, c.indices, new_lo, new_hi, scale)
+        coords[idx] = replace(c, lo=new_lo, hi=new_hi, scale=scale)
     n_t, n_tubes = len(robot.tendons), len(robot.tubes)
     fixed = problem.fixed
     if fixed is None:

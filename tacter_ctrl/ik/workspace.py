@@ -18,6 +18,7 @@ from tacter_ctrl.errors import InputError
 from tacter_ctrl.ik.problem import coordinates
 from tacter_ctrl.model import TactModel
 from tacter_ctrl.model.actuation import make_actuation_arrays, pack, unpack_slices
+from tacter_ctrl.plans.coordinates import file_key
 
 
 @dataclass(frozen=True)
@@ -153,11 +154,11 @@ def in_plane_sweep(model: TactModel, steps: int = 40) -> dict[str, np.ndarray]:
     if outer:
         cur = run("outer bend", outer[0], coords[outer[0]].hi)
     for k in [k for k, kd in enumerate(kinds) if kd == "translation"]:
-        cur = run(f"translate {coords[k].name.split(':', 1)[1]}", k, coords[k].hi)
+        cur = run(f"translate {coords[k].parts[0]}", k, coords[k].hi)
     pairs = [k for k, kd in enumerate(kinds) if kd == "pair"]
     if pairs:
         k = pairs[0]
-        names = coords[k].name.split(":", 1)[1].split("/")
+        names = coords[k].parts
         keep = cur.copy()
         run(f"bend {names[0]}", k, coords[k].hi)
         cur = keep
@@ -174,21 +175,11 @@ def write_workspace(model: TactModel, out_dir, n: int = 20000, seed: int = 0) ->
     space = sample_workspace(model, n=n, rolls=1, seed=seed + 1)
     paths = [out / "workspace_points.csv", out / "workspace_plane.png", out / "workspace_3d.png"]
 
-    def header(names):
-        cols = []
-        for nm in names:
-            if nm.startswith("tension:"):
-                cols.append(nm.replace(":", "_").replace("/", "_minus_") + "_n")
-            elif nm.startswith("translation:"):
-                cols.append(nm.replace(":", "_") + "_mm")
-            else:
-                cols.append(nm.replace(":", "_") + "_deg")
-        return cols
+    def header(names):  # the plan file's column keys (name + unit suffix)
+        return [file_key(nm)[0] for nm in names]
 
     def unit(names):
-        return np.array([1.0 if nm.startswith("tension:") else
-                         (1e3 if nm.startswith("translation:") else 180 / math.pi)
-                         for nm in names])
+        return np.array([file_key(nm)[1] for nm in names])
 
     with open(paths[0], "w", newline="") as fh:
         w = csv.writer(fh)

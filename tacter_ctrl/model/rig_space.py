@@ -207,7 +207,7 @@ class TipKinematics:
                     continue
                 sub = np.flatnonzero(taut | (np.arange(n_t) == k))
                 col = np.zeros(n_t)
-                col[sub] = np.linalg.inv(C[np.ix_(sub, sub)])[:, list(sub).index(k)]
+                col[sub] = np.linalg.inv(C[np.ix_(sub, sub)])[:, int(np.flatnonzero(sub == k)[0])]
                 JT[:, i] = col
                 J[:, i] = jp_T @ col
         return KinematicsEval(np.asarray(p).ravel(), np.asarray(R), T, taut, J, JT, q)
