@@ -27,8 +27,8 @@ import numpy as np
 def main() -> int:
     from planners.pipeline import plan
     from planners.problem import build_problem
-    from planners.report import write_report
     from tacter_ctrl.anatomy import shipped_scenario
+    from tacter_ctrl.workflow.report import write_report
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=3)

@@ -63,7 +63,7 @@ def test_run_report_renders_offline(tmp_path):
     from test_report_clearance import _problem
 
     from planners.pipeline import plan
-    from planners.report import write_report
+    from tacter_ctrl.workflow.report import write_report
 
     pb = _problem("typical", "sellar_face")
     res = plan(pb, seed=1)

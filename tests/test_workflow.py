@@ -2,6 +2,8 @@
 ``import tacter``, bad input at the front door."""
 
 import json
+import os
+import stat
 import subprocess
 import sys
 
@@ -38,6 +40,26 @@ def test_notebook_flow_open_loop(tmp_path):
     doc = json.loads((tmp_path / "report" / "report.json").read_text())
     assert doc["execution"] == json.loads(json.dumps(rep.to_json()["execution"]))
     assert doc["plan"]["target"] == "point" and set(files) >= {"plan", "report_json"}
+    # every file of the folder honours the umask (mkstemp's 0600 did not)
+    umask = os.umask(0)
+    os.umask(umask)
+    for kind, path in files.items():
+        assert stat.S_IMODE(os.stat(path).st_mode) == 0o666 & ~umask, kind
+    # a new part of the report is one more section: its file and its numbers by name
+    from tacter_ctrl.workflow.report import EXECUTION_SECTIONS, Section, write_report
+
+    def probe(ctx):
+        path = ctx.folder / "probe.txt"
+        path.write_text(str(len(ctx.execution.t)))
+        return {"probe": str(path)}, {"samples": len(ctx.execution.t),
+                                      "snapshots": len(ctx.snapshots)}
+
+    more = write_report(tmp_path / "more", rep.plan_result, rep.problem, ex,
+                        sections=EXECUTION_SECTIONS + (Section("probe", probe),))
+    doc = json.loads((tmp_path / "more" / "report.json").read_text())
+    assert doc["probe"]["samples"] == len(ex.t) and "probe_s" in doc["report"]
+    assert doc["execution"]["completed"] is True and set(more) == {"plan", "probe",
+                                                                  "report_json"}
 
 
 @pytest.mark.slow

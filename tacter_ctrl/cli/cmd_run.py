@@ -35,8 +35,8 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     """Plan, execute on a simulated rig (device step ``sim_dt``, s), write the report; shared
     with ``tacter demo``."""
     from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
-    from planners.report import write_report
     from tacter_ctrl.cli.cmd_plan import plan_from_args, print_summary
+    from tacter_ctrl.workflow.report import write_report
 
     result, problem = plan_from_args(args, progress=say)
     print_summary(result)

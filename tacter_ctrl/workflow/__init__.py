@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +38,7 @@ from hardware.factory import (
     parse_tracker_spec,
 )
 from tacter_ctrl.errors import InputError
+from tacter_ctrl.workflow.report import RunReport
 
 __all__ = ["RIG_FORMS", "TRACKER_FORMS", "RunReport", "check_specs", "execute", "load_robot",
            "load_scenario", "make_rig", "make_tracker", "parse_rig_spec", "parse_tracker_spec",
@@ -290,86 +290,7 @@ def _execute_on_spec(plan, rig_spec, tracker_spec, robot, model, seed, log, kw, 
 
 
 # ------------------------------------------------------------------------------ reports
-@dataclass(frozen=True, eq=False)
-class RunReport:
-    """A plan and (optionally) its execution, ready to write or look at.
-
-    plan : Plan (SI); execution : ExecutionResult or None (SI); plan_result :
-    planners.pipeline.PlanResult; problem : planners.problem.PlanningProblem (scenario,
-    fields, target). :meth:`to_json` and :meth:`write` give mm at this edge.
-    """
-
-    plan: Any
-    execution: Any
-    plan_result: Any
-    problem: Any
-
-    @property
-    def success(self) -> bool:
-        """Planned, and (when executed) the run completed."""
-        return bool(self.plan.success) and (self.execution is None or
-                                            bool(self.execution.completed))
-
-    @property
-    def scenario(self):
-        """The scenario (anatomy frame) the plan was made in."""
-        return self.problem.scenario
-
-    def to_json(self) -> dict:
-        """JSON-ready dict, mm and s: ``{"plan": ..., "execution": ... or None}`` (the
-        ``report.json`` of the report folder)."""
-        from planners.pipeline import summary
-
-        return {"plan": summary(self.plan_result),
-                "execution": None if self.execution is None else self.execution.summary()}
-
-    def write(self, folder: str | Path) -> dict[str, str]:
-        """Write the report folder (plan.json, tip_path.png, clearance.png, actuators.png,
-        scene.glb, report.json); returns {kind: path}."""
-        from planners.report import write_report
-
-        if self.plan.trajectory is None:
-            from tacter_ctrl.plans import save_plan
-
-            folder = Path(folder)
-            folder.mkdir(parents=True, exist_ok=True)
-            return {"plan": str(save_plan(self.plan, folder / "plan.json"))}
-        return write_report(folder, self.plan_result, self.problem, self.execution)
-
-    def plot(self, fig=None):
-        """Planned and executed tip (y-z view, mm) and the tip error over time (mm).
-
-        Returns
-        -------
-        matplotlib.figure.Figure
-        """
-        import matplotlib.pyplot as plt
-
-        fig = fig or plt.figure(figsize=(10, 4))
-        ax1, ax2 = fig.subplots(1, 2)
-        tr = self.plan.trajectory
-        if tr is not None:
-            ax1.plot(tr.tip[:, 1] * 1e3, tr.tip[:, 2] * 1e3, "k-", label="planned tip")
-        ex = self.execution
-        if ex is not None:
-            ta = np.asarray(ex.tip_actual) * 1e3
-            ax1.plot(ta[:, 1], ta[:, 2], "--", c="#ff7f00", label=f"executed ({ex.truth})")
-            ax2.plot(ex.t, np.asarray(ex.errors) * 1e3, "o-", ms=3, label="at the samples")
-            if ex.tick_t is not None:
-                ax2.plot(ex.tick_t, ex.tick_errors * 1e3, "-", lw=0.6, label="every tick")
-            ax2.legend(fontsize=7)
-        tp = self.problem.target_point * 1e3
-        ax1.plot(tp[1], tp[2], "r*", ms=10, label=f"target {self.problem.target_name}")
-        ax1.set_xlabel("y (mm)")
-        ax1.set_ylabel("z (mm)")
-        ax1.set_aspect("equal")
-        ax1.legend(fontsize=7)
-        ax2.set_xlabel("run time (s)")
-        ax2.set_ylabel("tip error (mm)")
-        fig.tight_layout()
-        return fig
-
-
+# RunReport and the report folder: tacter_ctrl.workflow.report
 def _plan_result_of(plan):
     """A PlanResult for a plan loaded from a file (planning times from its stats)."""
     from planners.pipeline import PlanResult

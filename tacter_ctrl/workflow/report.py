@@ -1,6 +1,8 @@
-"""Report folder of a plan (and its execution).
+"""The run report: a plan and its execution, as an object and as a report folder.
 
-``write_report(folder, result, problem, execution=None) -> dict`` of written paths:
+Top layer (below the CLI): it covers planning and execution, so it lives here and not in
+``planners`` (which only plan). :class:`RunReport` is what :func:`tacter_ctrl.workflow.run`
+and :func:`tacter_ctrl.workflow.report` return; :func:`write_report` writes the folder:
 
 * ``plan.json`` — the plan file;
 * ``report.html`` — one interactive 3D view, offline (plotly, JavaScript embedded): anatomy
@@ -14,17 +16,27 @@
 * ``actuators.png`` — tendon strokes (um when small) and tensions (mN when small), base
   insertion and inner translation (mm), base roll (degrees, its own axes);
 * ``scene.glb`` — anatomy and robot bodies for 3D tools;
-* ``report.json`` — the numbers (mm, s), including the exact clearances and the time it took
-  to write the report.
+* ``report.json`` — the numbers (mm, s): ``plan`` (the plan summary), one entry per section
+  that returns numbers (``execution``: the run's summary), and ``report`` (the seconds each
+  section took, ``<section>_s``, and ``total_s``, ``html_bytes``).
+
+**Sections.** Everything after ``plan.json`` is a :class:`Section`: a name and a function of
+the :class:`ReportContext` (plan, problem, verification, exact closest approaches, the
+execution) returning the files it wrote and, optionally, its numbers for ``report.json``.
+:data:`PLAN_SECTIONS` always run; :data:`EXECUTION_SECTIONS` only with an execution. A new
+part of the report (e.g. clearance over time of the *executed* run per structure) is one more
+:class:`Section` appended to :data:`EXECUTION_SECTIONS`; nothing else changes. Every file is
+written atomically with ``0o666`` less the umask (:mod:`tacter_ctrl.fileio`).
 """
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +49,11 @@ from tacter_ctrl.anatomy.palette import (
     hex_rgb,
     role_color,
 )
+from tacter_ctrl.fileio import atomic_output, atomic_write
 from tacter_ctrl.plans import save_plan
+
+__all__ = ["EXECUTION_SECTIONS", "PLAN_SECTIONS", "ReportContext", "RunReport", "Section",
+           "write_report"]
 
 #: Robot bodies drawn at key times (static pictures and 3D view).
 SNAPSHOTS = 5
@@ -45,25 +61,91 @@ SNAPSHOTS = 5
 FRAMES = 40
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(data)
-    os.replace(tmp, path)
-
-
 def _savefig(fig, path: Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
 
 
 def _snapshot_indices(n: int, k: int = SNAPSHOTS) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, max(2, k)).round().astype(int))
 
 
-def write_report(folder, result, problem, execution=None, snapshots: int = SNAPSHOTS) -> dict:
+# ------------------------------------------------------------------------------ sections
+@dataclass(frozen=True, eq=False)
+class ReportContext:
+    """What every report section reads (SI, anatomy frame).
+
+    Attributes
+    ----------
+    folder : Path — the report folder (exists).
+    result : planners.pipeline.PlanResult (successful).
+    problem : planners.problem.PlanningProblem — scenario, fields, target.
+    execution : ExecutionResult or None.
+    verification : planners.postprocess verification of the planned samples (body nodes
+        ``(n, n_nodes, 3)`` m, gaps per role and per structure over time).
+    calls : dict structure name -> exact closest approach over the planned path.
+    snapshots : (k,) int — trajectory samples whose robot body is drawn.
+    """
+
+    folder: Path
+    result: Any
+    problem: Any
+    execution: Any
+    verification: Any
+    calls: dict
+    snapshots: np.ndarray
+
+    @property
+    def trajectory(self):
+        """The planned trajectory (SI)."""
+        return self.result.plan.trajectory
+
+
+@dataclass(frozen=True)
+class Section:
+    """One part of the report folder.
+
+    name : str — its key in ``report.json`` (numbers) and ``report.<name>_s`` (seconds).
+    write : callable(ReportContext) -> (files, numbers): files ``{kind: path}`` written,
+        numbers a JSON-ready dict (mm, s) or None.
+    """
+
+    name: str
+    write: Callable[[ReportContext], tuple[dict[str, str], dict | None]]
+
+
+def _pictures(ctx: ReportContext) -> tuple[dict[str, str], None]:
+    tr, ver, pb, f = ctx.trajectory, ctx.verification, ctx.problem, ctx.folder
+    return {"tip_path_png": str(_tip_path_png(f / "tip_path.png", tr, ver, pb, ctx.calls,
+                                              ctx.execution, ctx.snapshots)),
+            "clearance_png": str(_clearance_png(f / "clearance.png", tr, ver, pb, ctx.calls)),
+            "actuators_png": str(_actuators_png(f / "actuators.png", tr))}, None
+
+
+def _html_view(ctx: ReportContext) -> tuple[dict[str, str], None]:
+    return {"report_html": str(_html(ctx.folder / "report.html", ctx.trajectory,
+                                     ctx.verification, ctx.problem, ctx.calls, ctx.execution,
+                                     ctx.snapshots))}, None
+
+
+def _glb_scene(ctx: ReportContext) -> tuple[dict[str, str], None]:
+    return {"scene_glb": str(_scene(ctx.folder / "scene.glb", ctx.trajectory,
+                                    ctx.verification, ctx.problem, ctx.snapshots))}, None
+
+
+def _execution_summary(ctx: ReportContext) -> tuple[dict[str, str], dict]:
+    return {}, ctx.execution.summary()
+
+
+#: Sections of every report (the plan), in order; ``png``/``html``/``glb`` name their timing.
+PLAN_SECTIONS: tuple[Section, ...] = (Section("png", _pictures), Section("html", _html_view),
+                                      Section("glb", _glb_scene))
+#: Sections written only with an execution, after the plan's.
+EXECUTION_SECTIONS: tuple[Section, ...] = (Section("execution", _execution_summary),)
+
+
+def write_report(folder, result, problem, execution=None, snapshots: int = SNAPSHOTS,
+                 sections: tuple[Section, ...] | None = None) -> dict:
     """Write the report folder; returns {kind: path}.
 
     Parameters
@@ -73,10 +155,13 @@ def write_report(folder, result, problem, execution=None, snapshots: int = SNAPS
     problem : PlanningProblem
     execution : ExecutionResult or None — adds executed tips and the error summary.
     snapshots : int — robot bodies drawn at key times.
+    sections : sections to write after ``plan.json`` (default :data:`PLAN_SECTIONS`, then
+        :data:`EXECUTION_SECTIONS` when ``execution`` is given).
     """
     import matplotlib
 
     matplotlib.use("Agg")
+    from planners.pipeline import closest_calls, summary
     from planners.postprocess import verify
 
     t_start = time.perf_counter()
@@ -87,38 +172,106 @@ def write_report(folder, result, problem, execution=None, snapshots: int = SNAPS
     ver = result.verification
     if ver is None:  # a plan read from a file: re-verify its samples
         ver = verify(problem, np.asarray(tr.q))
-    calls = result.clearance
-    if not calls:
-        from planners.pipeline import closest_calls
-
-        calls = closest_calls(ver, tr.t)[0]
-    idx = _snapshot_indices(tr.n, snapshots)
+    calls = result.clearance or closest_calls(ver, tr.t)[0]
+    ctx = ReportContext(folder, result, problem, execution, ver, calls,
+                        _snapshot_indices(tr.n, snapshots))
+    if sections is None:
+        sections = PLAN_SECTIONS + (EXECUTION_SECTIONS if execution is not None else ())
+    rep: dict[str, Any] = {"plan": summary(result)}
     timing = {}
-    t0 = time.perf_counter()
-    out["tip_path_png"] = str(_tip_path_png(folder / "tip_path.png", tr, ver, problem, calls,
-                                            execution, idx))
-    out["clearance_png"] = str(_clearance_png(folder / "clearance.png", tr, ver, problem,
-                                              calls))
-    out["actuators_png"] = str(_actuators_png(folder / "actuators.png", tr))
-    timing["png_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    out["report_html"] = str(_html(folder / "report.html", tr, ver, problem, calls, execution,
-                                   idx))
-    timing["html_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    out["scene_glb"] = str(_scene(folder / "scene.glb", tr, ver, problem, idx))
-    timing["glb_s"] = time.perf_counter() - t0
-    from planners.pipeline import summary
-
-    rep = {"plan": summary(result)}
-    if execution is not None:
-        rep["execution"] = execution.summary()
+    for sec in sections:
+        t0 = time.perf_counter()
+        files, numbers = sec.write(ctx)
+        timing[f"{sec.name}_s"] = time.perf_counter() - t0
+        out.update(files)
+        if numbers is not None:
+            rep[sec.name] = numbers
     timing["total_s"] = time.perf_counter() - t_start
     rep["report"] = {k: round(v, 4) for k, v in timing.items()}
-    rep["report"]["html_bytes"] = (folder / "report.html").stat().st_size
-    _atomic_bytes(folder / "report.json", json.dumps(rep, indent=2, default=str).encode())
-    out["report_json"] = str(folder / "report.json")
+    if (folder / "report.html").is_file():
+        rep["report"]["html_bytes"] = (folder / "report.html").stat().st_size
+    out["report_json"] = str(atomic_write(folder / "report.json",
+                                          json.dumps(rep, indent=2, default=str)))
     return out
+
+
+# ---------------------------------------------------------------------------- the object
+@dataclass(frozen=True, eq=False)
+class RunReport:
+    """A plan and (optionally) its execution, ready to write or look at.
+
+    plan : Plan (SI); execution : ExecutionResult or None (SI); plan_result :
+    planners.pipeline.PlanResult; problem : planners.problem.PlanningProblem (scenario,
+    fields, target). :meth:`to_json` and :meth:`write` give mm at this edge.
+    """
+
+    plan: Any
+    execution: Any
+    plan_result: Any
+    problem: Any
+
+    @property
+    def success(self) -> bool:
+        """Planned, and (when executed) the run completed."""
+        return bool(self.plan.success) and (self.execution is None or
+                                            bool(self.execution.completed))
+
+    @property
+    def scenario(self):
+        """The scenario (anatomy frame) the plan was made in."""
+        return self.problem.scenario
+
+    def to_json(self) -> dict:
+        """JSON-ready dict, mm and s: ``{"plan": ..., "execution": ... or None}`` (the
+        ``report.json`` of the report folder)."""
+        from planners.pipeline import summary
+
+        return {"plan": summary(self.plan_result),
+                "execution": None if self.execution is None else self.execution.summary()}
+
+    def write(self, folder: str | Path) -> dict[str, str]:
+        """Write the report folder (:func:`write_report`: plan.json, tip_path.png,
+        clearance.png, actuators.png, report.html, scene.glb, report.json); returns
+        {kind: path}. A failed plan writes only plan.json."""
+        if self.plan.trajectory is None:
+            folder = Path(folder)
+            folder.mkdir(parents=True, exist_ok=True)
+            return {"plan": str(save_plan(self.plan, folder / "plan.json"))}
+        return write_report(folder, self.plan_result, self.problem, self.execution)
+
+    def plot(self, fig=None):
+        """Planned and executed tip (y-z view, mm) and the tip error over time (mm).
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+        """
+        import matplotlib.pyplot as plt
+
+        fig = fig or plt.figure(figsize=(10, 4))
+        ax1, ax2 = fig.subplots(1, 2)
+        tr = self.plan.trajectory
+        if tr is not None:
+            ax1.plot(tr.tip[:, 1] * 1e3, tr.tip[:, 2] * 1e3, "k-", label="planned tip")
+        ex = self.execution
+        if ex is not None:
+            ta = np.asarray(ex.tip_actual) * 1e3
+            ax1.plot(ta[:, 1], ta[:, 2], "--", c="#ff7f00", label=f"executed ({ex.truth})")
+            ax2.plot(ex.t, np.asarray(ex.errors) * 1e3, "o-", ms=3, label="at the samples")
+            if ex.tick_t is not None:
+                ax2.plot(ex.tick_t, ex.tick_errors * 1e3, "-", lw=0.6, label="every tick")
+            ax2.legend(fontsize=7)
+        tp = self.problem.target_point * 1e3
+        ax1.plot(tp[1], tp[2], "r*", ms=10, label=f"target {self.problem.target_name}")
+        ax1.set_xlabel("y (mm)")
+        ax1.set_ylabel("z (mm)")
+        ax1.set_aspect("equal")
+        ax1.legend(fontsize=7)
+        ax2.set_xlabel("run time (s)")
+        ax2.set_ylabel("tip error (mm)")
+        fig.tight_layout()
+        return fig
+
 
 
 def _critical_calls(calls: dict) -> list:
@@ -405,27 +558,32 @@ def _path_camera(sc, tr) -> dict:
 
 
 # ------------------------------------------------------------------------------ GLB scene
+def _colored(vertices, faces, rgba):
+    """A trimesh mesh with one face colour (RGBA 0-255)."""
+    import trimesh
+
+    faces = np.asarray(faces)
+    return trimesh.Trimesh(vertices, faces, process=False,
+                           face_colors=np.tile(np.asarray(rgba, np.uint8), (len(faces), 1)))
+
+
 def _scene(path: Path, tr, ver, problem, idx) -> Path:
     import trimesh
 
     scene = trimesh.Scene()
     for s in problem.scenario.structures:
-        m = trimesh.Trimesh(s.vertices * 1e3, s.faces, process=False)
         alpha = 60 if s.role == "free_space" else 200
-        m.visual.face_colors = [*hex_rgb(role_color(s.role)), alpha]
-        scene.add_geometry(m, geom_name=s.name)
+        scene.add_geometry(_colored(s.vertices * 1e3, s.faces,
+                                    [*hex_rgb(role_color(s.role)), alpha]), geom_name=s.name)
     radius = np.asarray(problem.fk.radius, float)
     rob = hex_rgb(ROBOT)
     for k in idx:
         v, f = _body_mesh(ver.nodes[k] * 1e3, radius * 1e3)
-        m = trimesh.Trimesh(v, f, process=False)
-        m.visual.face_colors = [*rob, 255 if k == idx[-1] else 120]
-        scene.add_geometry(m, geom_name=f"robot_{k}")
+        scene.add_geometry(_colored(v, f, [*rob, 255 if k == idx[-1] else 120]),
+                           geom_name=f"robot_{k}")
     tip = tr.tip[:: max(1, tr.n // 200)] * 1e3
     if len(tip) >= 2:
         v, f = _body_mesh(tip, np.full(len(tip), 0.2))
-        m = trimesh.Trimesh(v, f, process=False)
-        m.visual.face_colors = [0, 0, 0, 255]
-        scene.add_geometry(m, geom_name="tip_path")
-    _atomic_bytes(path, scene.export(file_type="glb"))
+        scene.add_geometry(_colored(v, f, [0, 0, 0, 255]), geom_name="tip_path")
+    atomic_write(path, scene.export(file_type="glb"))
     return path
