@@ -24,3 +24,11 @@ FD_GRADIENT = 1e-3
 REPORTED_CLEARANCE = 0.05e-3
 #: Exact evaluations agree with the brute-force oracle to round-off (AABB tree vs every face), m.
 EXACT_DISTANCE = 1e-9
+#: Voxel-native distance of a label map against the closed-form distance of the shape that was
+#: voxelised (issue 18), as a fraction of the voxel diagonal. A binary mask cannot say where
+#: inside its boundary voxel the surface runs: half a voxel along an axis for a face, half the
+#: voxel diagonal at an edge or corner; the Gaussian-smoothed sub-voxel step adds ~0.1 voxel
+#: at edges (measured on a sphere, boxes straight and rotated, a capsule: <= 0.56).
+VOXEL_SDF_DIAGONALS = 0.6
+#: Beyond this many voxel diagonals from the true surface the voxel distance's sign is right.
+VOXEL_SIGN_DIAGONALS = 0.5

@@ -174,9 +174,7 @@ class ClearanceField:
                 continue
             lo, hi = box
             t0 = time.perf_counter()
-            grid, hit = cached_grid(s.name, s.vertices, s.faces, s.content_hash, lo, hi,
-                                    positive_inside=s.positive_inside, spacing=spacing,
-                                    band=band, cache=cache)
+            grid, hit = structure_grid(s, lo, hi, spacing=spacing, band=band, cache=cache)
             secs[s.name] = time.perf_counter() - t0
             hits[s.name] = hit
             grids[s.name] = grid
@@ -194,7 +192,8 @@ class ClearanceField:
             if roles is not None and s.role not in roles:
                 out[s.name] = None
                 continue
-            pad = FREE_SPACE_PAD if s.positive_inside else band
+            # a label map's lumen gets the full band: outside its grid it has no mesh to ask
+            pad = FREE_SPACE_PAD if s.positive_inside and not s.is_volume else band
             lo = np.maximum(s.bounds[0] - pad, region[0])
             hi = np.minimum(s.bounds[1] + pad, region[1])
             out[s.name] = None if np.any(hi - lo < 2 * spacing) else (lo, hi)
@@ -244,6 +243,9 @@ class ClearanceField:
             if (~far).any():
                 if gradient:
                     do[~far], go[~far] = _exact(s, po[~far], gradient, self.band)
+                elif s.is_volume:  # beyond the grid: the voxel staircase
+                    sd = s.volume.staircase_distance(po[~far])[0]
+                    do[~far] = np.clip(-sd if s.positive_inside else sd, -self.band, self.band)
                 else:  # libigl's AABB tree: ~5x faster than trimesh for the same value
                     do[~far] = np.clip(exact_signed_distance(s, po[~far])[0], -self.band,
                                        self.band)
@@ -340,14 +342,35 @@ def _points(points) -> np.ndarray:
     return p
 
 
+def structure_grid(s: Structure, lo: np.ndarray, hi: np.ndarray, *, spacing: float,
+                   band: float, cache=None) -> tuple[DistanceGrid, bool]:
+    """The cached distance grid of one structure over [lo, hi] (m): from its voxels for a
+    label map (:mod:`~tacter_ctrl.anatomy.voxel_sdf`), from its mesh otherwise. Returns
+    (grid, cache hit)."""
+    if s.is_volume:
+        from tacter_ctrl.anatomy.voxel_sdf import cached_voxel_grid
+
+        return cached_voxel_grid(s.name, s.volume, lo, hi, positive_inside=s.positive_inside,
+                                 spacing=spacing, band=band, cache=cache)
+    return cached_grid(s.name, s.vertices, s.faces, s.content_hash, lo, hi,
+                       positive_inside=s.positive_inside, spacing=spacing, band=band,
+                       cache=cache)
+
+
 def _exact(s: Structure, p: np.ndarray, gradient: bool, band: float | None):
     """Exact safe signed distance (and gradient) of points to structure ``s`` via trimesh
-    (independent of the libigl code that builds the grids)."""
-    import trimesh
-
+    (independent of the libigl code that builds the grids); a label map's via its voxel
+    staircase (no finer truth exists than its voxels)."""
     sign = -1.0 if s.positive_inside else 1.0
-    closest, dist, _ = trimesh.proximity.closest_point(s.mesh, p)
-    outside_sign = np.where(inside_mesh(s.vertices, s.faces, p), -1.0, 1.0)
+    if s.is_volume:
+        sd, closest = s.volume.staircase_distance(p)
+        dist = np.abs(sd)
+        outside_sign = np.sign(sd) + (sd == 0)
+    else:
+        import trimesh
+
+        closest, dist, _ = trimesh.proximity.closest_point(s.mesh, p)
+        outside_sign = np.where(inside_mesh(s.vertices, s.faces, p), -1.0, 1.0)
     d = sign * outside_sign * dist
     if band is not None:
         d = np.clip(d, -band, band)
@@ -420,11 +443,14 @@ def exact_signed_distance(structure: Structure, points: np.ndarray):
     -------
     d : (n,) float, m;  closest : (n, 3) float, m
     """
-    import igl
-
     p = np.ascontiguousarray(_points(points))
     if not len(p):
         return np.zeros(0), np.zeros((0, 3))
+    if structure.is_volume:
+        sd, c = structure.volume.staircase_distance(p)
+        return (-sd if structure.positive_inside else sd), c
+    import igl
+
     v = np.ascontiguousarray(structure.vertices, dtype=float)
     f = np.ascontiguousarray(structure.faces, dtype=np.int64)
     s, _, c, _ = igl.signed_distance(p, v, f, igl.SIGNED_DISTANCE_TYPE_WINDING_NUMBER)
@@ -571,8 +597,7 @@ def _warm_one(job: tuple[str, str, float, float]) -> tuple[str, str, float, bool
     s = sc.structure(name)
     lo, hi = ClearanceField.grid_boxes(sc, spacing=spacing, band=band)[name]
     t0 = time.perf_counter()
-    _, hit = cached_grid(s.name, s.vertices, s.faces, s.content_hash, lo, hi,
-                         positive_inside=s.positive_inside, spacing=spacing, band=band)
+    _, hit = structure_grid(s, lo, hi, spacing=spacing, band=band)
     return path, name, time.perf_counter() - t0, hit
 
 

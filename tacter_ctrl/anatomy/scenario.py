@@ -32,6 +32,7 @@ import numpy as np
 
 from tacter_ctrl.anatomy.errors import ScenarioError
 from tacter_ctrl.anatomy.sdf import inside_mesh as _inside_mesh
+from tacter_ctrl.anatomy.voxel_sdf import VoxelMask
 from tacter_ctrl.yaml_io import Fields, check_color, check_vector, load_yaml_file
 
 ROLES = ("wall", "critical", "free_space", "target_region")
@@ -54,7 +55,7 @@ _TOP_KEYS = {"name", "description", "units", "coordinates", "structures", "entry
              "robot", "registration", "label_maps", "landmarks_mm", "clearance_region_mm",
              "generator", DERIVED_FROM_KEY}
 _STRUCT_KEYS = {"name", "role", "mesh", "label_map", "label", "segment", "margin_mm", "snomed",
-                "color", "space", "description"}
+                "color", "space", "description", "units", "registration"}
 _ENTRY_KEYS = {"point_mm", "direction", "roll_reference", "insertion_mm"}
 _TARGET_KEYS = {"name", "point_mm", "approach", "reachable", "reason", "description"}
 
@@ -67,7 +68,7 @@ def _ro(a: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Structure:
-    """One anatomical structure as a closed triangle mesh.
+    """One anatomical structure: a closed triangle mesh, or the voxels of a label map.
 
     Attributes
     ----------
@@ -78,22 +79,56 @@ class Structure:
         Clearance margin, m (defaults: critical 1.5 mm, wall and free_space 0.5 mm).
     vertices : (n, 3) float, m, anatomy frame
     faces : (m, 3) int
-        Outward-facing triangles.
+        Outward-facing triangles. For a label-map structure (``volume`` given, ``vertices``
+        and ``faces`` None) they are the view surface, made on first use (marching cubes,
+        cached by content hash); distances and inside tests never use them.
     source : str
         File (and label) it came from.
     snomed : str or None
         SNOMED CT concept id.
     color : (3,) float in [0, 1] or None
+    volume : VoxelMask or None
+        The structure's voxels (label maps): the source of its distance field and of
+        :meth:`contains`; None for mesh structures.
     """
 
     name: str
     role: str
     margin: float
-    vertices: np.ndarray
-    faces: np.ndarray
+    vertices: np.ndarray | None
+    faces: np.ndarray | None
     source: str = "<memory>"
     snomed: str | None = None
     color: tuple[float, float, float] | None = None
+    volume: VoxelMask | None = None
+
+    def __post_init__(self):
+        if self.vertices is None or self.faces is None:
+            if self.volume is None:
+                raise ValueError(f"structure {self.name!r} needs a mesh or a volume")
+            # made on first access (``__getattr__``): a label map needs no surface to plan
+            object.__delattr__(self, "vertices")
+            object.__delattr__(self, "faces")
+
+    def __getattr__(self, name: str):
+        if name in ("vertices", "faces") and self.__dict__.get("volume") is not None:
+            v, f = self.volume.surface()
+            object.__setattr__(self, "vertices", _ro(v))
+            object.__setattr__(self, "faces", np.asarray(f, np.int64))
+            return self.__dict__[name]
+        raise AttributeError(name)
+
+    @property
+    def is_volume(self) -> bool:
+        """True for a label-map structure (voxel-native distances)."""
+        return self.volume is not None
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """(n,) bool: points (n, 3, m) inside the structure: the voxel lookup of a label map,
+        else the mesh's winding number (:func:`~tacter_ctrl.anatomy.sdf.inside_mesh`)."""
+        if self.volume is not None:
+            return self.volume.contains(points)
+        return _inside_mesh(self.vertices, self.faces, points)
 
     @property
     def positive_inside(self) -> bool:
@@ -109,7 +144,10 @@ class Structure:
 
     @cached_property
     def content_hash(self) -> str:
-        """SHA-256 of the vertices (float64, m) and faces (int64): the distance-cache key."""
+        """SHA-256 of the vertices (float64, m) and faces (int64), or of the voxels and their
+        affine: the distance-cache key."""
+        if self.volume is not None:
+            return self.volume.content_hash
         h = hashlib.sha256()
         h.update(np.ascontiguousarray(self.vertices, dtype="<f8").tobytes())
         h.update(np.ascontiguousarray(self.faces, dtype="<i8").tobytes())
@@ -118,6 +156,8 @@ class Structure:
     @property
     def bounds(self) -> np.ndarray:
         """(2, 3) float, m: min and max corner of the bounding box."""
+        if self.volume is not None:
+            return self.volume.bounds
         return np.array([self.vertices.min(axis=0), self.vertices.max(axis=0)])
 
 
@@ -373,10 +413,15 @@ def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
                                              or isinstance(sd["snomed"], bool)):
             sf.fail("snomed", f"expected a SNOMED CT concept id, got {sd['snomed']!r}")
         sf.text("description")
-        verts, faces, origin = _structure_geometry(sd, where, src, base_dir, coords, label_maps,
-                                                   loaded_maps, root, allow_outside)
-        verts = verts * scale
-        verts = verts @ registration[:3, :3].T + registration[:3, 3]
+        s_scale, s_reg = _structure_frame(sd, sf, where, src, scale, registration)
+        geom, faces, origin = _structure_geometry(sd, where, src, base_dir, coords, label_maps,
+                                                  loaded_maps, root, allow_outside)
+        if isinstance(geom, VoxelMask):
+            structures.append(_volume_structure(name, role, margin_mm * 1e-3, geom, s_scale,
+                                                s_reg, origin, sd, src, where))
+            continue
+        verts = geom * s_scale
+        verts = verts @ s_reg[:3, :3].T + s_reg[:3, 3]
         structures.append(_make_structure(name, role, margin_mm * 1e-3, verts, faces, origin,
                                           sd, src, where))
     _check_extent(structures, units, src)
@@ -393,8 +438,8 @@ def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
         if not robot_file.is_file():
             raise ScenarioError(src, "robot", f"robot file {robot_file} not found: fix the "
                                 "relative path (resolved against the scenario's folder)")
-    scen_bounds = np.array([[s.vertices.min(0) for s in structures],
-                            [s.vertices.max(0) for s in structures]])
+    scen_bounds = np.array([[s.bounds[0] for s in structures],
+                            [s.bounds[1] for s in structures]])
     bounds = np.array([scen_bounds[0].min(0), scen_bounds[1].max(0)])
     region = doc.get("clearance_region_mm")
     if region is not None:
@@ -407,8 +452,8 @@ def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
         clearance_region = np.array([lo, hi])
     else:
         free = [s for s in structures if s.role == "free_space"] or structures
-        clearance_region = np.array([np.min([s.vertices.min(0) for s in free], axis=0) - 5e-3,
-                                     np.max([s.vertices.max(0) for s in free], axis=0) + 5e-3])
+        clearance_region = np.array([np.min([s.bounds[0] for s in free], axis=0) - 5e-3,
+                                     np.max([s.bounds[1] for s in free], axis=0) + 5e-3])
     scenario = Scenario(
         name=str(doc["name"]), source=source, coordinates=coords, units=units,
         structures=tuple(structures), entry=entry, targets=tuple(targets),
@@ -440,20 +485,23 @@ def _unit(v: Any, src: str, where: str) -> np.ndarray:
     return a / n
 
 
-def _registration(reg: Any, src: str) -> np.ndarray:
+def _registration(reg: Any, src: str, where: str = "registration") -> np.ndarray:
     if reg is None:
         return np.eye(4)
+    if isinstance(reg, dict) and set(reg) - {"matrix"}:
+        raise ScenarioError(src, f"{where}.{sorted(set(reg) - {'matrix'})[0]}", "unknown key: "
+                            "give the registration as {matrix: [[...], [...], [...], [...]]}")
     mat = reg.get("matrix") if isinstance(reg, dict) else reg
     try:
         m = np.asarray(mat, dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ScenarioError(src, "registration", "expected a 4x4 matrix") from exc
+        raise ScenarioError(src, where, "expected a 4x4 matrix") from exc
     if m.shape != (4, 4) or not np.all(np.isfinite(m)) or not np.allclose(m[3], [0, 0, 0, 1]):
-        raise ScenarioError(src, "registration.matrix", "expected a 4x4 homogeneous matrix "
+        raise ScenarioError(src, f"{where}.matrix", "expected a 4x4 homogeneous matrix "
                             "(rows; translation in mm; last row 0 0 0 1)")
     r = m[:3, :3]
     if not np.allclose(r.T @ r, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
-        raise ScenarioError(src, "registration.matrix", "rotation part must be a proper "
+        raise ScenarioError(src, f"{where}.matrix", "rotation part must be a proper "
                             "rotation (orthonormal, det +1)")
     out = m.copy()
     out[:3, 3] *= 1e-3
@@ -493,7 +541,7 @@ def _load_label_map(name: str, spec: dict, src: str):
 
 def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_maps, root,
                         allow_outside):
-    from tacter_ctrl.anatomy import io_mesh, io_volume
+    from tacter_ctrl.anatomy import io_mesh
 
     has_mesh = "mesh" in sd
     has_map = "label_map" in sd
@@ -528,10 +576,24 @@ def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_map
         layer, value = vol.segments[seg]
     else:
         raise ScenarioError(src, where, "a label-map structure needs 'label' or 'segment'")
-    v, f = io_volume.label_surface(vol, layer, value)
+    if not 0 <= layer < vol.labels.shape[0]:
+        raise ScenarioError(vol.source, "", f"segment layer {layer} does not exist (file has "
+                            f"{vol.labels.shape[0]}; structure {sd['name']!r})")
+    mask = vol.labels[layer] == value
+    if not mask.any():
+        raise ScenarioError(vol.source, "", f"label value {value} has no voxels (structure "
+                            f"{sd['name']!r}): check the label number or the segment name")
+    affine = np.array(vol.affine, float)
     if vol.space != coords:
-        v = v @ io_mesh.LPS_TO_RAS
-    return v, f, f"{vol.source}#{value}"
+        flip = np.eye(4)
+        flip[:3, :3] = io_mesh.LPS_TO_RAS
+        affine = flip @ affine
+    origin = f"{vol.source}#{value}"
+    try:
+        vm = VoxelMask(mask, affine, origin)  # affine still in the file's unit
+    except ValueError as exc:
+        raise ScenarioError(vol.source, "", str(exc)) from exc
+    return vm, None, origin
 
 
 def _make_structure(name, role, margin, verts, faces, origin, sd, src, where) -> Structure:
@@ -556,13 +618,46 @@ def _make_structure(name, role, margin, verts, faces, origin, sd, src, where) ->
                      snomed=str(snomed) if snomed is not None else None, color=color)
 
 
+# ------------------------------------------- per-structure units/registration, label maps
+def _structure_frame(sd: dict, sf: Fields, where: str, src: str, scale: float,
+                     registration: np.ndarray) -> tuple[float, np.ndarray]:
+    """A structure's file unit (m per file unit) and registration ((4, 4), translation in
+    m): its own ``units`` / ``registration`` when given, else the scenario's. Two sources (one
+    in metres, one in mm; each with its own registration) combine without pre-transforming
+    files."""
+    if "units" in sd:
+        unit = sf.string("units", choices=tuple(UNIT_SCALE))
+        scale = UNIT_SCALE[unit]
+    if "registration" in sd:
+        registration = _registration(sd["registration"], src, f"{where}.registration")
+    return scale, registration
+
+
+def _volume_structure(name, role, margin, vm: VoxelMask, scale: float, reg: np.ndarray,
+                      origin: str, sd: dict, src: str, where: str) -> Structure:
+    """A label-map structure: its voxels placed in the anatomy frame (no surface is made:
+    inside and outside come from the voxels, so walls need no watertight mesh)."""
+    s = np.eye(4)
+    s[:3, :3] *= scale
+    s[:3, 3] = 0.0
+    affine = reg @ s @ np.asarray(vm.affine, float)
+    placed = VoxelMask(vm.mask, affine, origin)
+    color = sd.get("color")
+    if color is not None:
+        color = check_color(color, lambda p: _fail(src, f"{where}.color", p))
+    snomed = sd.get("snomed")
+    return Structure(name=name, role=role, margin=margin, vertices=None, faces=None,
+                     source=origin, snomed=str(snomed) if snomed is not None else None,
+                     color=color, volume=placed)
+
+
 def _fail(src: str, where: str, problem: str):
     raise ScenarioError(src, where, problem)
 
 
 def _check_extent(structures: list[Structure], units: str, src: str) -> None:
-    lo = np.min([s.vertices.min(0) for s in structures], axis=0)
-    hi = np.max([s.vertices.max(0) for s in structures], axis=0)
+    lo = np.min([s.bounds[0] for s in structures], axis=0)
+    hi = np.max([s.bounds[1] for s in structures], axis=0)
     extent_mm = float(np.max(hi - lo)) * 1e3
     in_file = extent_mm / (UNIT_SCALE[units] * 1e3)
     low, high = SCENE_EXTENT_MM
@@ -639,7 +734,7 @@ def _check_points(scenario: Scenario, bounds: np.ndarray, src: str) -> None:
                                 f"the scene (bounds {np.round(bounds * 1e3, 1).tolist()} mm): "
                                 "check its coordinates, convention and units")
         for s in crit:
-            if _inside_mesh(s.vertices, s.faces, p[None])[0]:
+            if s.contains(p[None])[0]:
                 raise ScenarioError(src, "targets" if label != "entry point" else "entry",
                                     f"{label} at {np.round(p * 1e3, 2).tolist()} mm lies inside "
                                     f"critical structure {s.name!r}: move it out")

@@ -336,10 +336,23 @@ def cached_grid(name: str, vertices: np.ndarray, faces: np.ndarray, content_hash
     hit : bool
         True when it came from the cache.
     """
+    def build() -> DistanceGrid:
+        return build_grid(name, vertices, faces, lo, hi, positive_inside=positive_inside,
+                          spacing=spacing, band=band)
+
+    return cached_build(name, content_hash, lo, hi, build, positive_inside=positive_inside,
+                        spacing=spacing, band=band, cache=cache)
+
+
+def cached_build(name: str, content_hash: str, lo: np.ndarray, hi: np.ndarray, build, *,
+                 positive_inside: bool, spacing: float, band: float,
+                 cache: Path | str | None | bool = None) -> tuple[DistanceGrid, bool]:
+    """Load the grid keyed by ``content_hash`` and the grid parameters from the cache, or
+    make it with ``build()`` (a callable returning the :class:`DistanceGrid`) and store it:
+    the one cache of meshes' and label maps' grids (one builder per entry)."""
     key = grid_key(content_hash, lo, hi, spacing, band, positive_inside)
     if cache is False:
-        return build_grid(name, vertices, faces, lo, hi, positive_inside=positive_inside,
-                          spacing=spacing, band=band), False
+        return build(), False
     folder = Path(cache) if cache is not None else cache_dir()
     path = folder / f"{key}.npz"
     grid = _load_cached(name, path)
@@ -351,8 +364,7 @@ def cached_grid(name: str, vertices: np.ndarray, faces: np.ndarray, content_hash
         grid = _load_cached(name, path)
         if grid is not None:
             return grid, True
-        grid = build_grid(name, vertices, faces, lo, hi, positive_inside=positive_inside,
-                          spacing=spacing, band=band)
+        grid = build()
         buf = io.BytesIO()
         np.savez(buf, origin=grid.origin, spacing=grid.spacing, values=grid.values,
                  band=grid.band, positive_inside=grid.positive_inside)
