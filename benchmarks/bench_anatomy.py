@@ -3,6 +3,12 @@ and the exact distance's sign: pseudonormal (used on watertight meshes) vs windi
 
 Run: ``python benchmarks/bench_anatomy.py [scenario]`` (default ``typical``). Builds grids
 into a temporary cache (cold build), then prints medians of repeated queries.
+
+``python benchmarks/bench_anatomy.py --label-map N [M]`` (issue 18): a synthetic NIfTI label
+map of N^3 voxels (0.3 mm) with a convoluted airway (a helical tube with side branches) and a
+bone wall: cold load + distance grids through the voxel-native path, cached reload, and the
+same on an M^3 map (default 160) through both the voxel path and the old mesh path (marching
+cubes + mesh grid), medians of 3 and their ratio, in this process.
 """
 
 from __future__ import annotations
@@ -82,5 +88,101 @@ def sign_types(sc, n: int = 200_000) -> None:
     print(f"  ratio          {rates['pseudonormal'] / rates['winding number']:12.2f}x")
 
 
+def convoluted_label_map(n: int, voxel_mm: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """(n, n, n) int16 labels (1 airway, 2 bone) and the voxel -> mm affine: a helical tube
+    of 4 mm radius winding three times along z, with two side lumens, inside a bone shell."""
+    ax = (np.arange(n, dtype=np.float32) - n / 2) * voxel_mm
+    x, y, z = np.meshgrid(ax, ax, ax, indexing="ij", sparse=True)
+    half = n * voxel_mm / 2
+    t = z / half * 3 * np.pi
+    rad = 0.35 * half
+    tube = (x - rad * np.cos(t)) ** 2 + (y - rad * np.sin(t)) ** 2 < 16.0
+    side = ((x - rad) ** 2 + z ** 2 < 9.0) & (np.abs(y) < 0.6 * half)
+    side |= (y ** 2 + (z - 0.4 * half) ** 2 < 6.0) & (np.abs(x) < 0.6 * half)
+    air = tube | side
+    lab = np.zeros((n, n, n), np.int16)
+    shell = (x ** 2 + y ** 2 < (0.8 * half) ** 2) & (np.abs(z) < 0.95 * half)
+    lab[shell & ~air] = 2
+    lab[air] = 1
+    aff = np.diag([voxel_mm, voxel_mm, voxel_mm, 1.0])
+    aff[:3, 3] = -half
+    return lab, aff
+
+
+def _label_scenario(folder, n: int):
+    import nibabel as nib
+    import yaml
+
+    lab, aff = convoluted_label_map(n)
+    nib.save(nib.Nifti1Image(lab, aff), str(folder / "map.nii"))
+    half = n * 0.3 / 2
+    rad = 0.35 * half
+    doc = {"name": f"labelmap{n}", "units": "mm", "label_maps": {"m": {"file": "map.nii"}},
+           "structures": [{"name": "airway", "role": "free_space", "label_map": "m",
+                           "label": 1},
+                          {"name": "bone", "role": "wall", "label_map": "m", "label": 2}],
+           "entry": {"point_mm": [rad, 0.0, 0.0], "direction": [0, 0, 1],
+                     "roll_reference": [1, 0, 0]},
+           "targets": [{"name": "goal", "point_mm": [rad, 0.0, 1.0]}]}
+    (folder / "scenario.yaml").write_text(yaml.safe_dump(doc))
+    return folder / "scenario.yaml"
+
+
+def _mesh_path_field(sc, cache):
+    """The pre-issue-18 path: marching cubes of each label, mesh grids."""
+    import dataclasses
+
+    from tacter_ctrl.anatomy.scenario import Structure
+
+    structs = []
+    for s in sc.structures:
+        v, f = s.volume.surface(cache=False)
+        structs.append(Structure(s.name, s.role, s.margin, v, f, s.source))
+    return ClearanceField.build(dataclasses.replace(sc, structures=tuple(structs)), cache=cache)
+
+
+def label_map_bench(n: int = 500, m: int = 160) -> None:
+    """Voxel-native distance fields of a label map: cold, cached, and vs the mesh path."""
+    import pathlib
+
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = pathlib.Path(tmp)
+        path = _label_scenario(tmp, n)
+        cache = tmp / "cache"
+        t = time.perf_counter()
+        sc = load_scenario(path)
+        t_load = time.perf_counter() - t
+        t = time.perf_counter()
+        field = ClearanceField.build(sc, cache=cache)
+        t_build = time.perf_counter() - t
+        print(f"label map {n}^3 (0.3 mm voxels, airway + bone): load {t_load:.2f} s, "
+              f"grids {t_build:.2f} s (" + ", ".join(
+                  f"{k} {v:.1f} s {field.grids[k].values.size / 1e6:.0f} M nodes"
+                  for k, v in field.build_seconds.items()) + f"): ready {t_load + t_build:.1f} s")
+        t = time.perf_counter()
+        again = ClearanceField.build(load_scenario(path), cache=cache)
+        print(f"  cached reload (load + grids): {time.perf_counter() - t:.2f} s, hits "
+              f"{all(again.cache_hits.values())}")
+        del sc, field, again
+        small = tmp / "small"
+        small.mkdir()
+        path = _label_scenario(small, m)
+        load_scenario(path)
+        vox, mesh = [], []
+        for _ in range(3):
+            t = time.perf_counter()
+            ClearanceField.build(load_scenario(path), cache=False)
+            vox.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            _mesh_path_field(load_scenario(path), cache=False)
+            mesh.append(time.perf_counter() - t)
+        mv, mm = statistics.median(vox), statistics.median(mesh)
+        print(f"label map {m}^3, load + grids, median of 3: voxel-native {mv:.2f} s, mesh path "
+              f"{mm:.2f} s, ratio {mm / mv:.1f}x")
+
+
 if __name__ == "__main__":
-    main(*sys.argv[1:])
+    if sys.argv[1:2] == ["--label-map"]:
+        label_map_bench(*(int(a) for a in sys.argv[2:]))
+    else:
+        main(*sys.argv[1:])

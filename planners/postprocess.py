@@ -114,6 +114,7 @@ def verify(problem, Q: np.ndarray) -> Verification:
     structure (:func:`tacter_ctrl.anatomy.clearance.structure_approaches`)."""
     from tacter_ctrl.anatomy.clearance import (
         free_space_approach,
+        lift_union,
         role_minima,
         structure_approaches,
     )
@@ -137,9 +138,13 @@ def verify(problem, Q: np.ndarray) -> Verification:
         slacks = gaps - np.array([s.margin for s in structs])[:, None]
         pick = np.argmax(slacks, 0) if role == "free_space" else np.argmin(slacks, 0)
         cols = np.arange(len(P))
+        gap_p, slack_p = gaps[pick, cols], slacks[pick, cols]
+        if role == "free_space" and fld.lifts:  # the union of lumens, not the best lumen
+            margins = np.array([s.margin for s in structs])
+            gap_p, slack_p = lift_union(gap_p, slack_p, fld.union_lift(P) - R, margins[pick])
         g = np.full(k, np.inf)
-        np.minimum.at(g, owner, gaps[pick, cols])
-        np.minimum.at(slack, owner, slacks[pick, cols])
+        np.minimum.at(g, owner, gap_p)
+        np.minimum.at(slack, owner, slack_p)
         roles[role] = g
         if role == "free_space":
             continue

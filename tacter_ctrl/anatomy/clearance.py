@@ -11,9 +11,13 @@ For a robot body sampled as backbone points with radii, per point and structure:
 - ``slack = d - r - margin``: what is left of the structure's clearance margin (< 0: the
   margin is violated). A configuration is acceptable when every slack is >= 0.
 
-Per role, solids combine with ``min`` over structures; free space with ``max`` (a point is in
-the union if it is inside any lumen; max of the lumens' distances is a conservative distance
-to the union). Grid values saturate at +-band (default 5 mm): larger magnitudes mean "at least".
+Per role, solids combine with ``min`` over structures. Free space is the *union* of the
+lumens (issue 18): outside every lumen its distance is the max of the lumens' distances
+(exact), inside it can be larger where one lumen's wall lies inside another (an overlap is not
+a narrowing). Where lumens' boxes overlap, :func:`union_lifts` computes the union's own
+distance on the grid lattice (a Euclidean transform of the union's inside nodes, less half a
+cell diagonal: a lower bound of the true distance) and the free-space distance is the larger
+of the two. Grid values saturate at +-band (default 5 mm): larger magnitudes mean "at least".
 """
 
 from __future__ import annotations
@@ -138,9 +142,12 @@ class ClearanceField:
     """
 
     def __init__(self, scenario: Scenario, grids: dict, band: float, spacing: float,
-                 build_seconds: dict | None = None, cache_hits: dict | None = None):
+                 build_seconds: dict | None = None, cache_hits: dict | None = None,
+                 lifts: tuple = ()):
         self.scenario = scenario
         self.grids = grids
+        #: union-of-lumens lower bounds where lumens overlap (:func:`union_lifts`)
+        self.lifts = tuple(lifts)
         self.band = band
         self.spacing = spacing
         self.build_seconds = build_seconds or {}
@@ -178,7 +185,11 @@ class ClearanceField:
             secs[s.name] = time.perf_counter() - t0
             hits[s.name] = hit
             grids[s.name] = grid
-        return cls(scenario, grids, band, spacing, secs, hits)
+        t0 = time.perf_counter()
+        lifts = union_lifts(scenario, grids, spacing=spacing, band=band, cache=cache)
+        if lifts:
+            secs["free_space union"] = time.perf_counter() - t0
+        return cls(scenario, grids, band, spacing, secs, hits, lifts)
 
     @staticmethod
     def grid_boxes(scenario: Scenario, *, spacing: float = DEFAULT_SPACING,
@@ -272,10 +283,34 @@ class ClearanceField:
         ds = np.stack([r[0] if gradient else r for r in res])
         which = np.argmax(ds, 0) if role == "free_space" else np.argmin(ds, 0)
         d = ds[which, np.arange(len(p))]
-        if not gradient:
-            return d, which
-        gs = np.stack([r[1] for r in res])
-        return d, which, gs[which, np.arange(len(p))]
+        gs = np.stack([r[1] for r in res]) if gradient else None
+        g = gs[which, np.arange(len(p))] if gradient else None
+        if role == "free_space":
+            for lift in self.lifts:
+                inside = lift.contains(p)
+                if not inside.any():
+                    continue
+                if gradient:
+                    lv, lg = lift.interpolate(p[inside], gradient=True)
+                else:
+                    lv = lift.interpolate(p[inside])
+                up = lv > d[inside]
+                idx = np.flatnonzero(inside)[up]
+                d[idx] = lv[up]
+                if gradient:
+                    g[idx] = lg[up]
+        return (d, which, g) if gradient else (d, which)
+
+    def union_lift(self, points: np.ndarray) -> np.ndarray:
+        """(n,) lower bound of the free-space union's safe distance (m) from the overlap
+        lifts; -inf where no lift covers a point."""
+        p = _points(points)
+        out = np.full(len(p), -np.inf)
+        for lift in self.lifts:
+            inside = lift.contains(p)
+            if inside.any():
+                out[inside] = np.maximum(out[inside], lift.interpolate(p[inside]))
+        return out
 
     def point_clearance(self, points: np.ndarray, radii) -> dict[str, PointClearance]:
         """Per-point gap and margin slack for every constraint role present.
@@ -299,10 +334,14 @@ class ClearanceField:
             if not structs:
                 continue
             gaps = np.stack([self.distance(s.name, p) - r for s in structs])
-            slacks = gaps - np.array([s.margin for s in structs])[:, None]
+            margins = np.array([s.margin for s in structs])
+            slacks = gaps - margins[:, None]
             pick = np.argmax(slacks, 0) if role == "free_space" else np.argmin(slacks, 0)
             cols = np.arange(len(p))
-            out[role] = PointClearance(role, gaps[pick, cols], slacks[pick, cols], pick,
+            gap, slack = gaps[pick, cols], slacks[pick, cols]
+            if role == "free_space" and self.lifts:
+                gap, slack = lift_union(gap, slack, self.union_lift(p) - r, margins[pick])
+            out[role] = PointClearance(role, gap, slack, pick,
                                        tuple(s.name for s in structs))
         return out
 
@@ -333,6 +372,94 @@ class ClearanceField:
         if not structs:
             raise InputError(f"scenario {self.scenario.name!r} has no {role!r} structure")
         return structs
+
+
+def lift_union(gap: np.ndarray, slack: np.ndarray, lift_gap: np.ndarray,
+               margin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Free-space gap and slack (n,) raised to the union's lower bound ``lift_gap`` (its
+    ``d - r``) where that is larger; ``margin`` (n,) of the lumen each point is charged to."""
+    up = lift_gap > gap
+    return np.where(up, lift_gap, gap), np.where(up, lift_gap - margin, slack)
+
+
+#: Lower-bound offset of the union's lattice transform, in grid spacings: the nearest
+#: outside node is no farther than the boundary plus half a cell diagonal.
+UNION_LIFT_SPACINGS = 0.8660254037844386
+UNION_VERSION = 1
+
+
+def union_lifts(scenario: Scenario, grids: dict, *, spacing: float, band: float,
+                cache=None) -> tuple[DistanceGrid, ...]:
+    """Lower bounds of the free-space union's distance where lumens overlap.
+
+    For every pair of lumens whose grid boxes overlap, over that overlap plus the band: the
+    union's inside nodes (any lumen's grid value > 0) on the grid lattice, their Euclidean
+    distance transform to the nearest outside node (nodes beyond the context box count as
+    outside: conservative), less :data:`UNION_LIFT_SPACINGS` spacings, clipped at the band.
+    That never exceeds the union's true distance (for walls thicker than a cell), and exceeds
+    the max of the lumens' distances where one lumen's wall is inside another. Cached like
+    the structure grids (key: the lumens' content hashes and the box).
+
+    Returns
+    -------
+    tuple of DistanceGrid (name ``"free_space union"``, ``positive_inside`` True)
+    """
+    from tacter_ctrl.anatomy.sdf import cached_build
+
+    lumens = [s for s in scenario.with_role("free_space") if grids.get(s.name) is not None]
+    if len(lumens) < 2:
+        return ()
+    region = np.asarray(scenario.clearance_region, float)
+    out = []
+    for a in range(len(lumens)):
+        for b in range(a + 1, len(lumens)):
+            ga, gb = grids[lumens[a].name], grids[lumens[b].name]
+            lo = np.maximum(ga.origin, gb.origin)
+            hi = np.minimum(ga.upper, gb.upper)
+            if np.any(hi - lo < 2 * spacing):
+                continue
+            core_lo = np.maximum(lo - band, region[0])
+            core_hi = np.minimum(hi + band, region[1])
+            key = ":".join([s.content_hash for s in lumens] + [f"union{UNION_VERSION}"])
+
+            def build(core_lo=core_lo, core_hi=core_hi):
+                return _union_lift(lumens, grids, core_lo, core_hi, region, spacing, band)
+
+            g, _ = cached_build("free_space union", key, core_lo, core_hi, build,
+                                positive_inside=True, spacing=spacing, band=band, cache=cache)
+            out.append(g)
+    return tuple(out)
+
+
+def _union_lift(lumens, grids, core_lo, core_hi, region, spacing, band) -> DistanceGrid:
+    from scipy import ndimage
+
+    from tacter_ctrl.anatomy.sdf import grid_box
+    from tacter_ctrl.anatomy.voxel_sdf import _edt
+
+    origin, shape = grid_box(core_lo, core_hi, spacing)
+    pad = int(np.ceil(band / spacing)) + 1
+    c_origin = np.maximum(origin - pad * spacing, region[0])
+    c_origin = origin - np.round((origin - c_origin) / spacing) * spacing  # on the lattice
+    off = np.round((origin - c_origin) / spacing).astype(int)
+    c_upper = np.minimum(origin + spacing * (np.array(shape) - 1) + pad * spacing, region[1])
+    c_shape = (np.floor((c_upper - c_origin) / spacing + 1e-9).astype(int) + 1)
+    c_shape = np.maximum(c_shape, off + np.array(shape))
+    dims = tuple(int(n) for n in c_shape)
+    inside = np.zeros(dims, bool)
+    for s in lumens:            # same spacing: each lumen's grid is a shift of this lattice
+        g = grids[s.name]
+        if np.any(g.upper < c_origin) or np.any(g.origin > c_origin + spacing * (c_shape - 1)):
+            continue
+        vals = ndimage.affine_transform(g.values, np.ones(3), offset=(c_origin - g.origin)
+                                        / spacing, output_shape=dims, output=np.float32,
+                                        order=1, mode="constant", cval=-band, prefilter=False)
+        inside |= vals > 0.0
+    e = _edt(np.pad(inside, 1), np.full(3, spacing))[1:-1, 1:-1, 1:-1]
+    core = e[off[0]:off[0] + shape[0], off[1]:off[1] + shape[1], off[2]:off[2] + shape[2]]
+    vals = np.where(core > 0, core - UNION_LIFT_SPACINGS * spacing, -band)
+    return DistanceGrid("free_space union", origin, float(spacing),
+                        np.clip(vals, -band, band).astype(np.float32), float(band), True)
 
 
 def _points(points) -> np.ndarray:
@@ -557,14 +684,23 @@ def free_space_approach(field: ClearanceField, points: np.ndarray, radii: np.nda
     lb = np.max(lbs, axis=0) - r
     info: dict = {}
 
+    margins = np.array([s.margin for s in lumens])
+
     def exact(idx):
         ds, cs = zip(*(exact_signed_distance(s, p[idx]) for s in lumens), strict=True)
-        sl = np.stack(ds) - np.array([s.margin for s in lumens])[:, None]
+        sl = np.stack(ds) - margins[:, None]
         pick = np.argmax(sl, 0)
         cols = np.arange(len(idx))
+        d = np.stack(ds)[pick, cols]
+        best = sl[pick, cols]
+        if field.lifts:  # the union's own distance where lumens overlap (a lower bound)
+            lift = field.union_lift(p[idx])
+            up = lift - margins[pick] > best
+            d = np.where(up, lift, d)
+            best = np.where(up, lift - margins[pick], best)
         for j, i in enumerate(idx):
-            info[int(i)] = (int(pick[j]), cs[pick[j]][j], ds[pick[j]][j])
-        return sl[pick, cols] - r[idx]
+            info[int(i)] = (int(pick[j]), cs[pick[j]][j], d[j])
+        return best - r[idx]
 
     slack, i, n = _branch_and_bound(lb, exact)
     k, c, d = info[i]

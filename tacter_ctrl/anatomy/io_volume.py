@@ -123,8 +123,9 @@ def read_nifti_labels(path: str | Path, label_table: str | Path | None = None) -
     affine = np.asarray(img.affine, float)
     _check_affine(affine, path, "the NIfTI header's sform/qform (srow_x/y/z or pixdim and "
                   "quatern_*)")
-    return LabelVolume(np.rint(data).astype(np.int64)[None], affine, "RAS", segments,
-                       str(path))
+    # integer maps keep their dtype (a 500^3 map as int64 is 1 GB and seconds to convert)
+    labels = data if np.issubdtype(data.dtype, np.integer) else np.rint(data).astype(np.int32)
+    return LabelVolume(labels[None], affine, "RAS", segments, str(path))
 
 
 def _check_affine(affine: np.ndarray, path: Path, fix: str) -> None:

@@ -9,7 +9,8 @@ Build: exact distances on a coarse grid (stride 4) decide which coarse cells can
 |d| < band (1-Lipschitz bound); only the fine nodes of those cells are computed exactly (libigl
 AABB tree when installed, else trimesh; pseudonormal sign on watertight meshes, winding
 number otherwise), the rest are set to +-band. Grids are
-cached as ``.npz`` in ``$TACTER_CACHE_DIR/sdf`` (default ``~/.cache/tacter/sdf``) under a key made
+cached as ``.npz`` (parameters) + ``.npy`` (values, memory-mapped on load) in
+``$TACTER_CACHE_DIR/sdf`` (default ``~/.cache/tacter/sdf``) under a key made
 of the mesh content hash and the grid parameters.
 """
 
@@ -365,10 +366,16 @@ def cached_build(name: str, content_hash: str, lo: np.ndarray, hi: np.ndarray, b
         if grid is not None:
             return grid, True
         grid = build()
+        # values as a plain .npy beside the .npz (memory-mapped on load: a 100 M-node label
+        # map grid reloads in milliseconds, not seconds); the .npz is written last, so its
+        # presence marks a complete entry
+        vbuf = io.BytesIO()
+        np.save(vbuf, np.ascontiguousarray(grid.values, dtype=np.float32))
         buf = io.BytesIO()
-        np.savez(buf, origin=grid.origin, spacing=grid.spacing, values=grid.values,
-                 band=grid.band, positive_inside=grid.positive_inside)
+        np.savez(buf, origin=grid.origin, spacing=grid.spacing, band=grid.band,
+                 positive_inside=grid.positive_inside)
         try:
+            atomic_write(path.with_suffix(".npy"), vbuf.getvalue(), durable=False)
             atomic_write(path, buf.getvalue(), durable=False)  # a cache: rebuilt if lost
         except OSError as exc:
             log.info("distance-grid cache %s not written (%s): kept in memory only", path, exc)
@@ -381,9 +388,14 @@ def _load_cached(name: str, path: Path) -> DistanceGrid | None:
         return None
     try:
         with np.load(path) as z:
-            return DistanceGrid(name, z["origin"], float(z["spacing"]),
-                                z["values"].astype(np.float32), float(z["band"]),
-                                bool(z["positive_inside"]))
+            if "values" in z:  # entries written before the values moved to a .npy
+                values = z["values"].astype(np.float32)
+            else:
+                values = np.load(path.with_suffix(".npy"), mmap_mode="r")
+                if values.dtype != np.float32 or values.ndim != 3:
+                    raise ValueError(f"values are {values.dtype} {values.shape}")
+            return DistanceGrid(name, z["origin"], float(z["spacing"]), values,
+                                float(z["band"]), bool(z["positive_inside"]))
     except (OSError, ValueError, KeyError) as exc:
         log.warning("distance-grid cache entry %s unreadable (%s): rebuilding it", path, exc)
         return None

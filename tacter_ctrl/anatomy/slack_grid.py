@@ -1,6 +1,6 @@
 """One combined margin-slack grid over a scenario's clearance region.
 
-``G(p) = min(max_lumens(d - margin), min_solids(d - margin))`` resampled from the per-structure
+``G(p) = min(union_lumens(d - margin), min_solids(d - margin))`` resampled from the per-structure
 grids of :class:`~tacter_ctrl.anatomy.clearance.ClearanceField` onto one regular grid
 (default 0.5 mm, trilinear), so that a body of node radii ``r_i`` keeps every margin iff
 ``min_i G(p_i) - r_i >= 0``, to the resampling error (~0.1 mm at 0.5 mm spacing; the planner
@@ -66,8 +66,30 @@ class SlackGrid(RegularGrid):
                 np.minimum(solid, vals, out=solid)
         if not have_free:
             free[:] = np.inf
+        else:
+            self._lift_union(field, free, axes, dims)
         self.values = np.minimum(free, solid).astype(np.float32)
         self.outside = -float(band)
+
+    def _lift_union(self, field, free: np.ndarray, axes, dims) -> None:
+        """Raise the free-space slack to the union of lumens' (a lower bound) where lumens
+        overlap, less the largest free-space margin."""
+        lifts = getattr(field, "lifts", ())
+        if not lifts:
+            return
+        margin = max(s.margin for s in field.scenario.with_role("free_space"))
+        for g in lifts:
+            sl = []
+            for a in range(3):
+                i0 = int(np.ceil((g.origin[a] - self.origin[a]) / self.spacing - 1e-9))
+                i1 = int(np.floor((g.upper[a] - self.origin[a]) / self.spacing + 1e-9))
+                sl.append(slice(max(i0, 0), min(i1, dims[a] - 1) + 1))
+            sub = np.meshgrid(axes[0][sl[0]], axes[1][sl[1]], axes[2][sl[2]], indexing="ij")
+            pts = np.stack([c.ravel() for c in sub], 1)
+            if len(pts):
+                lv = g.interpolate(pts).reshape(sub[0].shape) - margin
+                view = free[sl[0], sl[1], sl[2]]
+                np.maximum(view, lv.astype(np.float32), out=view)
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """(n,) slack (m, radius not subtracted) at anatomy points (n, 3); outside: -band."""

@@ -281,26 +281,18 @@ def lattice_signed_distance(mask: np.ndarray, spacing, *, band: float | None = N
     padded = np.pad(mask, 1)  # the file's edge is a boundary (outside beyond it)
     d_out = _edt(~padded, h)
     d_in = _edt(padded, h)
-    raw = np.where(padded, -d_in, d_out)
-    del d_out, d_in
-    # the surface runs half way between unlike voxel centres: less half the voxel's extent
-    # along the direction to the nearest unlike voxel (the transform's gradient)
-    sel = np.abs(raw) > 0
-    if band is not None:
-        sel &= np.abs(raw) <= band + float(h.max())
-    sel[0, :, :] = sel[-1, :, :] = sel[:, 0, :] = sel[:, -1, :] = False
-    sel[:, :, 0] = sel[:, :, -1] = False
-    idx = np.nonzero(sel)
-    del sel
-    u = _central_gradient(raw, idx, h)
-    un = np.linalg.norm(u, axis=1)
-    un[un < 1e-12] = 1.0
-    half = (0.5 * np.sqrt(((u / un[:, None] * h) ** 2).sum(1))).astype(np.float32)
-    r = raw[idx]
-    raw[idx] = r - np.sign(r) * half
+    # the surface runs half way between unlike voxel centres: less half a voxel (the mean
+    # spacing: the direction to the nearest unlike voxel is not known without a feature
+    # transform; near the surface the sub-voxel step below takes over)
+    half = np.float32(0.5 * float(h.mean()))
     sl = (slice(1, -1),) * 3
-    sd = np.ascontiguousarray(raw[sl], dtype=np.float32)
-    del raw
+    d_out = d_out[sl]
+    d_in = d_in[sl]
+    sd = np.where(mask, d_in, d_out)
+    sd -= half
+    np.maximum(sd, 0.0, out=sd)
+    np.negative(sd, out=sd, where=mask)
+    del d_out, d_in
     if refine:
         near_w = NEAR_VOXELS * float(h.max())
         near = np.abs(sd) <= near_w
