@@ -42,6 +42,7 @@ class PlanResult:
         smallest margin slack to the union of the lumens). Empty on failure.
     verification : planners.postprocess.Verification or None — the dense samples' geometry
         and clearance series (for reports).
+    edits : tuple of str — the scenario's virtual surgery (``edits:``), one line each.
     """
 
     success: bool
@@ -55,6 +56,7 @@ class PlanResult:
     clearance: dict = field(default_factory=dict)
     role_clearance: dict = field(default_factory=dict)
     verification: object = None
+    edits: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -209,12 +211,13 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
     if not res.success:
         if not problem.goals.empty:
             reason = res.reason
+        reason = _with_sealing(problem, reason)
         stats = PlanStats(planning_time=res.planning_time,
                           total_time=problem.build_time + time.perf_counter() - t0,
                           validity_checks=res.state_checks)
         return PlanResult(False, reason, Plan(**base, success=False, stats=stats, reason=reason),
                           res, problem.build_time, res.planning_time, 0.0,
-                          stats.total_time)
+                          stats.total_time, edits=_edit_lines(problem))
     say(f"found a path in {res.planning_time:.3f} s; re-verifying densely")
     t1 = time.perf_counter()
     Q = dense_samples(problem, res.path)
@@ -258,7 +261,21 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
     p = Plan(**base, success=ok, stats=stats, trajectory=traj, reason=None if ok else reason)
     calls, role_calls = closest_calls(ver, t)
     return PlanResult(ok, reason, p, res, problem.build_time, res.planning_time, t_post, total,
-                      calls, role_calls, ver)
+                      calls, role_calls, ver, _edit_lines(problem))
+
+
+def _edit_lines(problem: PlanningProblem) -> tuple:
+    return tuple(a.label for a in getattr(problem.scenario, "edits", ()))
+
+
+def _with_sealing(problem: PlanningProblem, reason: str) -> str:
+    """The failure reason, with the closed wall named when the target is sealed off."""
+    from planners.surgery import sealed_reason
+
+    if not problem.target_reachable:
+        return reason
+    sealed = sealed_reason(problem)
+    return f"{sealed}; planner: {reason}" if sealed else reason
 
 
 def _call_dict(c: ClosestCall) -> dict:
@@ -354,7 +371,7 @@ def summary(result: PlanResult) -> dict:
             "follow_leader_deviation_mm": mm(s.follow_leader_deviation),
             "goal_error_mm": mm(s.goal_error), "duration_s": round(s.duration, 3),
             "waypoints": s.waypoints, "validity_checks": s.validity_checks,
-            "verified": s.verified,
+            "verified": s.verified, "scenario_edits": list(result.edits),
             "samples": None if result.plan.trajectory is None else result.plan.trajectory.n}
 
 

@@ -64,6 +64,13 @@ class PhantomParams:
     deviation: tuple | None = None      # septal deviation ellipsoid (cx,cy,cz, ax,ay,az) or None
     insertion_max: float = 45.0
     jitter: float = 0.3                 # seeded perturbation amplitude, mm (landmark-preserving)
+    # Options of the detailed generator (the shipped variants leave them off; see
+    # :func:`detailed_params` and :func:`cohort_params`):
+    detailed: bool = False              # turbinate scrolls, two-part septum, ethmoid cells
+    face_closed: bool = False           # bony sphenoid face; no opening unless an edit declares one
+    sphenoidotomy_mm: float | None = None  # declared sphenoidotomy diameter (edits:) or None
+    turbinate_bone: float = 1.5         # scroll thickness of the turbinates, mm
+    cartilage_length: float = 28.0      # columella side: quadrangular cartilage, then bone, mm
 
 
 def variant_params(variant: str) -> PhantomParams:
@@ -85,6 +92,103 @@ def variant_params(variant: str) -> PhantomParams:
                        opening_radius=4.5, deviation=(0.0, -26.0, 16.0, 3.2, 12.0, 9.0),
                        ostium_distance=70.0, sellar_floor_distance=88.0)
     raise ValueError(f"unknown phantom variant {variant!r}: use one of {', '.join(VARIANTS)}")
+
+
+#: Standard sphenoidotomy of the cohort study and of ``--face closed`` phantoms, mm: the
+#: 10-15 mm opening of a standard endoscopic transsphenoidal approach (scenarios/README.md).
+STANDARD_SPHENOIDOTOMY_MM = 12.0
+
+#: Literature-sampled variation of the cohort phantoms: name -> (mean, sd, lo, hi), mm or deg
+#: (truncated normal; sources and the assumed values in scenarios/README.md).
+COHORT_DISTRIBUTIONS = {
+    "ostium_distance": (69.7, 4.25, 62.0, 76.0),    # columella -> anterior sphenoid wall
+    "sellar_offset": (16.5, 2.0, 12.5, 20.5),       # sellar floor minus face distance
+    "ostium_angle_deg": (29.45, 3.25, 24.0, 35.0),  # columella-sellar line above the floor
+    "ostium_width": (3.1, 0.9, 1.5, 4.5),
+    "ostium_medial_margin": (3.2, 1.5, 0.5, 6.0),   # medial margin of the ostium from midline
+    "intercarotid": (16.2, 2.0, 12.5, 20.0),        # minimal intercarotid distance
+    "corridor_gap": (7.0, 0.8, 5.6, 8.6),           # septum -> middle turbinate (assumed)
+    "middle_turbinate_length": (30.0, 3.9, 24.0, 36.0),
+    "sinus_width": (20.0, 2.0, 17.0, 23.0),
+    "sinus_depth": (22.0, 2.0, 18.5, 24.0),
+    "sinus_height": (22.0, 2.0, 18.5, 24.0),
+    "vestibule_radius": (4.0, 0.3, 3.5, 4.6),
+}
+#: Share of cohort phantoms with a septal deviation toward the working side.
+COHORT_DEVIATION_RATE = 0.25
+
+
+def detailed_params(variant: str = "typical", *, face_closed: bool = True,
+                    sphenoidotomy_mm: float | None = None, name: str | None = None
+                    ) -> PhantomParams:
+    """A shipped variant's dimensions with the detailed anatomy: turbinate scrolls, a
+    cartilaginous and a bony septum, ethmoid cells and (``face_closed``) a bony sphenoid face
+    pierced only by the natural ostium. ``sphenoidotomy_mm`` declares an opening (a scenario
+    edit, applied at load) of that diameter around the ostium."""
+    base = variant_params(variant)
+    if sphenoidotomy_mm is not None and not face_closed:
+        raise ValueError("a declared sphenoidotomy needs a closed face (face_closed=True)")
+    suffix = "closed" if face_closed else "open"
+    if sphenoidotomy_mm is not None:
+        suffix = f"sphenoidotomy{sphenoidotomy_mm:g}"
+    return replace(base, name=name or f"{variant}_detailed_{suffix}",
+                   description=base.description + "; detailed anatomy (turbinate scrolls, "
+                   "two-part septum, ethmoid cells" + (", closed sphenoid face" if face_closed
+                                                       else "") + ")",
+                   detailed=True, face_closed=face_closed, sphenoidotomy_mm=sphenoidotomy_mm)
+
+
+def _truncnorm(rng, mean: float, sd: float, lo: float, hi: float) -> float:
+    for _ in range(1000):
+        x = rng.normal(mean, sd)
+        if lo <= x <= hi:
+            return float(x)
+    return float(np.clip(mean, lo, hi))
+
+
+def cohort_params(index: int, seed: int = 0, *, sphenoidotomy_mm: float | None = None
+                  ) -> PhantomParams:
+    """Parameters of cohort phantom ``index``: detailed anatomy, closed sphenoid face, and the
+    landmark dimensions drawn from :data:`COHORT_DISTRIBUTIONS` (deterministic in ``seed``
+    and ``index``; the same person whatever ``sphenoidotomy_mm``)."""
+    rng = np.random.default_rng([int(seed), int(index), 18])
+    d = {k: _truncnorm(rng, *v) for k, v in COHORT_DISTRIBUTIONS.items()}
+    deviated = bool(rng.uniform() < COHORT_DEVIATION_RATE)
+    bulge = float(rng.uniform(1.0, 2.0))
+    base = PhantomParams()
+    s = base.septum_half_thickness
+    gap = d["corridor_gap"] + (bulge if deviated else 0.0)
+    lateral = d["ostium_medial_margin"] + d["ostium_width"] / 2
+    corridor_x = s + gap / 2 + (bulge / 2 if deviated else 0.0)
+    tag = f"cohort_{index:02d}"
+    name = tag + ("_closed" if sphenoidotomy_mm is None else f"_sphenoidotomy{sphenoidotomy_mm:g}")
+    return replace(
+        base, name=name, description=f"Cohort phantom {index} (seed {seed}): literature-sampled "
+        f"dimensions{', septal deviation' if deviated else ''}, closed sphenoid face",
+        ostium_distance=d["ostium_distance"],
+        sellar_floor_distance=d["ostium_distance"] + d["sellar_offset"],
+        ostium_angle_deg=d["ostium_angle_deg"], ostium_width=d["ostium_width"],
+        ostium_lateral=lateral, intercarotid=d["intercarotid"], corridor_gap=gap,
+        corridor_x=corridor_x,
+        middle_turbinate=(base.middle_turbinate[0], d["middle_turbinate_length"],
+                          base.middle_turbinate[2]),
+        sinus_size=(d["sinus_width"], d["sinus_depth"], d["sinus_height"]),
+        vestibule_radius=d["vestibule_radius"],
+        deviation=(0.0, -26.0, 16.0, s + bulge, 12.0, 9.0) if deviated else None,
+        detailed=True, face_closed=True, sphenoidotomy_mm=sphenoidotomy_mm)
+
+
+def write_cohort(out_dir: str | Path, count: int = 20, seed: int = 0, *,
+                 sphenoidotomy_mm: float | None = STANDARD_SPHENOIDOTOMY_MM) -> list[Path]:
+    """Write ``count`` cohort phantoms, each twice when ``sphenoidotomy_mm`` is given (closed
+    face, and the same person with the declared opening); returns the scenario files."""
+    out = []
+    for i in range(count):
+        out.append(write_phantom(out_dir, params=cohort_params(i, seed), seed=seed * 1000 + i))
+        if sphenoidotomy_mm is not None:
+            out.append(write_phantom(out_dir, params=cohort_params(
+                i, seed, sphenoidotomy_mm=sphenoidotomy_mm), seed=seed * 1000 + i))
+    return out
 
 
 # --------------------------------------------------------------------------------- geometry
@@ -122,6 +226,118 @@ def _capsule(p0, p1, radius):
     rot[:3, 3] = (p0 + p1) / 2
     m.apply_transform(rot)
     return m
+
+
+def _scroll(medial_x: float, y_center: float, z_center: float, length: float, radius: float,
+            thickness: float, arc_deg: tuple[float, float], sections: int = 11, arc_n: int = 14):
+    """A turbinate scroll: a curled bony lamina, convex toward the septum (medial, -x).
+
+    The cross-section (x-z plane) is an annular sector of outer ``radius`` whose most medial
+    point is at ``medial_x`` (at full size), spanning ``arc_deg`` (degrees from +x, 180 =
+    medial); it is lofted along y over ``length`` with ends tapered to 40 % (blunt poles), so
+    the medial face is never nearer the septum than ``medial_x``. Closed and manifold.
+    """
+    import trimesh
+
+    cx = medial_x + radius
+    a = np.radians(np.linspace(arc_deg[0], arc_deg[1], arc_n))
+    u = np.linspace(-1.0, 1.0, sections)
+    scale = 0.4 + 0.6 * np.sqrt(np.clip(1.0 - u ** 2, 0.0, 1.0))
+    rings = []
+    for ui, sc in zip(u, scale, strict=True):
+        ro, ri = radius * sc, max(radius * sc - thickness, 0.3)
+        outer = np.stack([cx + ro * np.cos(a), np.full(arc_n, y_center + ui * length / 2),
+                          z_center + ro * np.sin(a)], 1)
+        inner = np.stack([cx + ri * np.cos(a), np.full(arc_n, y_center + ui * length / 2),
+                          z_center + ri * np.sin(a)], 1)
+        rings.append(np.vstack([outer, inner[::-1]]))  # closed outline, 2 * arc_n points
+    m = 2 * arc_n
+    v = np.vstack(rings)
+    faces = []
+    for k in range(sections - 1):
+        b0, b1 = k * m, (k + 1) * m
+        for j in range(m):
+            j1 = (j + 1) % m
+            faces += [[b0 + j, b0 + j1, b1 + j1], [b0 + j, b1 + j1, b1 + j]]
+    for k, flip in ((0, True), (sections - 1, False)):  # caps: strip between the two arcs
+        b = k * m
+        for j in range(arc_n - 1):
+            o0, o1, i0, i1 = b + j, b + j + 1, b + m - 1 - j, b + m - 2 - j
+            tri = [[o0, i0, o1], [o1, i0, i1]]
+            faces += [t[::-1] for t in tri] if flip else tri
+    mesh = trimesh.Trimesh(v, np.array(faces), process=True)
+    if mesh.volume < 0:
+        mesh.invert()
+    return mesh
+
+
+def _septum_parts(p: PhantomParams, y_face: float) -> list:
+    """The septum as its anterior cartilaginous part (quadrangular cartilage) and posterior
+    bony part (perpendicular plate of the ethmoid and vomer), overlapping by 1 mm."""
+    s = p.septum_half_thickness
+    y_c = -3.0 - p.cartilage_length
+    return [("septal_cartilage", "wall", _box([-s, y_c - 0.5, 0.0], [s, -3.0, p.cavity_height]),
+             {"description": "quadrangular cartilage (anterior septum)"}),
+            ("bony_septum", "wall", _box([-s, y_face, 0.0], [s, y_c + 0.5, p.cavity_height]),
+             {"description": "perpendicular plate of the ethmoid and vomer (posterior "
+                             "septum): the part a posterior septectomy removes"})]
+
+
+def _sphenoid_face(p: PhantomParams, ostium: np.ndarray, s_lo: np.ndarray, s_hi: np.ndarray):
+    """The bony anterior wall of the sphenoid sinus, pierced only by the natural ostium
+    (``ostium_width``, narrower than the robot): it seals the sinus from the nasal cavity."""
+    import trimesh
+
+    y_face = ostium[1]
+    lo = [min(s_lo[0], -p.septum_half_thickness) - 1.0, y_face - p.face_thickness,
+          min(0.0, s_lo[2]) - 1.0]
+    hi = [max(s_hi[0], p.septum_half_thickness + p.cavity_width) + 1.0, y_face,
+          max(p.cavity_height, s_hi[2]) + 1.0]
+    plate = _box(lo, hi)
+    hole = _cylinder(ostium + [0, 1.0, 0], ostium - [0, p.face_thickness + 1.0, 0],
+                     p.ostium_width / 2, sections=24)
+    face = trimesh.boolean.difference([plate, hole], engine="manifold")
+    return ("sphenoid_face", "wall", face,
+            {"description": "anterior wall of the sphenoid sinus (closed: open it with a "
+                            "sphenoidotomy edit)"})
+
+
+def _turbinate_scrolls(p: PhantomParams, mt_jitter, it_jitter) -> list:
+    """Middle and inferior turbinates as scrolls curling laterally (bony laminae)."""
+    s = p.septum_half_thickness
+    mx, my, mz = p.middle_turbinate
+    ix, iy, iz = p.inferior_turbinate
+    middle = _scroll(s + p.corridor_gap, p.corridor_y, p.middle_turbinate_z, my + 2 * mt_jitter[0],
+                     mz / 2 + mt_jitter[1], p.turbinate_bone, (75.0, 290.0))
+    inferior = _scroll(s + p.cavity_width - ix + 2.0, p.corridor_y + it_jitter,
+                       p.inferior_turbinate_z, iy, iz / 2, p.turbinate_bone, (60.0, 300.0))
+    return [("middle_turbinate", "wall", middle,
+             {"description": "middle turbinate (scroll, convex toward the septum)"}),
+            ("inferior_turbinate", "wall", inferior,
+             {"description": "inferior turbinate (scroll)"})]
+
+
+def _ethmoid_cells(p: PhantomParams, y_face: float, seed: int) -> list:
+    """Ethmoid bulla and posterior ethmoid cells on the lateral wall above the middle
+    turbinate (bony labyrinth: solids to the robot), lateral to the corridor."""
+    rng = np.random.default_rng([int(seed), 7])  # own stream: the base jitter is unchanged
+    s = p.septum_half_thickness
+    lat = s + p.cavity_width
+    top = p.middle_turbinate_z + p.middle_turbinate[2] / 2
+    medial_limit = s + p.corridor_gap + 1.5  # never into the septum-turbinate corridor
+    out = []
+    ax = max(lat - medial_limit, 1.5)
+    out.append(("ethmoid_bulla", "wall",
+                _ellipsoid([lat, p.corridor_y + 8.0, top + 3.5], [ax, 5.0, 4.0]),
+                {"description": "ethmoid bulla"}))
+    ys = np.linspace(p.corridor_y - 6.0, y_face + 5.0, 3)
+    for k, y in enumerate(ys, 1):
+        r = float(rng.uniform(2.5, 3.5))
+        out.append((f"ethmoid_cell_{k}", "wall",
+                    _ellipsoid([lat + 1.0, y, top + 6.0 + float(rng.uniform(-1, 1))],
+                               [max(min(r, lat + 1.0 - medial_limit), 1.0), r, r]),
+                    {"description": "posterior ethmoid cell"}))
+    return out
 
 
 @dataclass(frozen=True)
@@ -175,25 +391,40 @@ def build_phantom(params: PhantomParams, seed: int = 0) -> PhantomGeometry:
     st.append(("nostril_vestibule", "free_space",
                _cylinder(entry - 6 * direction, entry + 16 * direction, p.vestibule_radius),
                {}))
+    # closed face: the cavity and the sinus lumens meet inside the bony face, which seals them
+    cav_back = y_face - p.face_thickness - 0.5 if p.face_closed else y_face
     st.append(("nasal_cavity", "free_space",
-               _box([s, y_face, 0.0], [s + p.cavity_width, -4.0, p.cavity_height]),
+               _box([s, cav_back, 0.0], [s + p.cavity_width, -4.0, p.cavity_height]),
                {"snomed": "279549004"}))
-    st.append(("sphenoidotomy", "free_space",
-               _cylinder(ostium - 8.0 * direction, ostium + 7.0 * direction, p.opening_radius),
-               {}))
-    st.append(("sphenoid_sinus", "free_space", _box(s_lo, s_hi), {"snomed": "24999009"}))
-    st.append(("septum", "wall", _box([-s, y_face, 0.0], [s, -3.0, p.cavity_height]), {}))
+    if not p.face_closed:
+        st.append(("sphenoidotomy", "free_space",
+                   _cylinder(ostium - 8.0 * direction, ostium + 7.0 * direction,
+                             p.opening_radius), {}))
+    sinus_hi = np.array([s_hi[0], y_face + 0.5, s_hi[2]]) if p.face_closed else s_hi
+    st.append(("sphenoid_sinus", "free_space", _box(s_lo, sinus_hi), {"snomed": "24999009"}))
+    if p.detailed:
+        st += _septum_parts(p, y_face)
+    else:
+        st.append(("septum", "wall", _box([-s, y_face, 0.0], [s, -3.0, p.cavity_height]), {}))
+    if p.face_closed:
+        st.append(_sphenoid_face(p, ostium, s_lo, s_hi))
     if p.deviation is not None:
         cx, cy, cz, ax, ay, az = p.deviation
         st.append(("septal_deviation", "wall", _ellipsoid([cx, cy, cz], [ax, ay, az]), {}))
     mx, my, mz = p.middle_turbinate
-    st.append(("middle_turbinate", "wall",
-               _ellipsoid([s + p.corridor_gap + mx / 2, p.corridor_y, p.middle_turbinate_z],
-                          [mx / 2, my / 2 + jit(), mz / 2 + jit()]), {}))
+    mt_j = (jit(), jit())
     ix, iy, iz = p.inferior_turbinate
-    st.append(("inferior_turbinate", "wall",
-               _ellipsoid([s + p.cavity_width - ix / 2 + 2.0, p.corridor_y + jit(),
-                           p.inferior_turbinate_z], [ix / 2, iy / 2, iz / 2]), {}))
+    it_j = jit()
+    if p.detailed:
+        st += _turbinate_scrolls(p, mt_j, it_j)
+        st += _ethmoid_cells(p, y_face, seed)
+    else:
+        st.append(("middle_turbinate", "wall",
+                   _ellipsoid([s + p.corridor_gap + mx / 2, p.corridor_y, p.middle_turbinate_z],
+                              [mx / 2, my / 2 + mt_j[0], mz / 2 + mt_j[1]]), {}))
+        st.append(("inferior_turbinate", "wall",
+                   _ellipsoid([s + p.cavity_width - ix / 2 + 2.0, p.corridor_y + it_j,
+                               p.inferior_turbinate_z], [ix / 2, iy / 2, iz / 2]), {}))
     st.append(("sphenoid_ostium", "target_region",
                _cylinder(ostium + [0, 0.75, 0], ostium - [0, p.face_thickness + 0.75, 0],
                          p.ostium_width / 2, sections=16), {}))
@@ -258,6 +489,22 @@ def _robot_relpath(folder: Path) -> str:
 _COLORS = ROLE_COLORS
 
 
+#: Options of the detailed generator: written to the scenario's generator block only when set
+#: (the shipped variants' files stay as they were).
+_DETAIL_KEYS = ("detailed", "face_closed", "sphenoidotomy_mm", "turbinate_bone",
+                "cartilage_length")
+
+
+def _params_doc(params: PhantomParams) -> dict:
+    default = PhantomParams()
+    out = {}
+    for k, v in asdict(params).items():
+        if k in _DETAIL_KEYS and not params.detailed and v == getattr(default, k):
+            continue
+        out[k] = list(v) if isinstance(v, tuple) else v
+    return out
+
+
 def write_phantom(out_dir: str | Path, variant: str = "typical", seed: int = 0,
                   params: PhantomParams | None = None) -> Path:
     """Generate a phantom and write ``out_dir/<name>/scenario.yaml`` with binary PLY meshes.
@@ -319,9 +566,11 @@ def write_phantom(out_dir: str | Path, variant: str = "typical", seed: int = 0,
         "targets": targets,
         "landmarks_mm": {k: r(v) for k, v in geo.landmarks.items()},
         "structures": structures,
+        **({"edits": [{"type": "sphenoidotomy", "center_mm": r(geo.landmarks["ostium_center"]),
+                       "diameter_mm": float(params.sphenoidotomy_mm)}]}
+           if params.sphenoidotomy_mm is not None else {}),
         "generator": {"variant": params.name, "seed": int(seed),
-                      "params": {k: (list(v) if isinstance(v, tuple) else v)
-                                 for k, v in asdict(params).items()}},
+                      "params": _params_doc(params)},
     }
     text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100)
     header = ("# Generated phantom scenario (RAS, mm). Free space = union of the free_space\n"

@@ -52,7 +52,7 @@ DERIVED_FROM_KEY = "derived_from"
 
 _TOP_KEYS = {"name", "description", "units", "coordinates", "structures", "entry", "targets",
              "robot", "registration", "label_maps", "landmarks_mm", "clearance_region_mm",
-             "generator", DERIVED_FROM_KEY}
+             "generator", "edits", DERIVED_FROM_KEY}
 _STRUCT_KEYS = {"name", "role", "mesh", "label_map", "label", "segment", "margin_mm", "snomed",
                 "color", "space", "description"}
 _ENTRY_KEYS = {"point_mm", "direction", "roll_reference", "insertion_mm"}
@@ -204,6 +204,8 @@ class Scenario:
     clearance_region : (2, 3) float, m
         Box where the robot travels; distance grids are built over it.
     description : str
+    edits : tuple of :class:`~tacter_ctrl.anatomy.edits.AppliedEdit`
+        Virtual surgery applied at load (the ``edits:`` list), in order.
     """
 
     name: str
@@ -218,6 +220,7 @@ class Scenario:
     landmarks: dict = field(default_factory=dict)
     clearance_region: np.ndarray | None = None
     description: str = ""
+    edits: tuple = ()
 
     def structure(self, name: str) -> Structure:
         """Return the structure called ``name`` (ScenarioError listing the names if absent)."""
@@ -380,6 +383,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
         structures.append(_make_structure(name, role, margin_mm * 1e-3, verts, faces, origin,
                                           sd, src, where))
     _check_extent(structures, units, src)
+    structures, applied_edits = _scenario_edits(doc, structures, src)
 
     entry = _entry(doc["entry"], src)
     targets = _targets(doc["targets"], src)
@@ -414,6 +418,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
         structures=tuple(structures), entry=entry, targets=tuple(targets),
         robot_file=robot_file, registration=_ro(registration), landmarks=landmarks,
         clearance_region=_ro(clearance_region), description=str(doc.get("description", "")),
+        edits=applied_edits,
     )
     if validate_targets:
         _check_points(scenario, bounds, src)
@@ -643,3 +648,15 @@ def _check_points(scenario: Scenario, bounds: np.ndarray, src: str) -> None:
                 raise ScenarioError(src, "targets" if label != "entry point" else "entry",
                                     f"{label} at {np.round(p * 1e3, 2).tolist()} mm lies inside "
                                     f"critical structure {s.name!r}: move it out")
+
+
+# ------------------------------------------------------------------- virtual surgery (edits)
+def _scenario_edits(doc: dict, structures: list[Structure], src: str):
+    """Apply the scenario's ``edits:`` (virtual surgery, :mod:`tacter_ctrl.anatomy.edits`) to
+    the loaded structures; returns (structures, applied edits)."""
+    raw = doc.get("edits")
+    if raw is None:
+        return structures, ()
+    from tacter_ctrl.anatomy.edits import apply_edits, parse_edits
+
+    return apply_edits(structures, parse_edits(raw, src), src)

@@ -84,6 +84,8 @@ def print_summary(result, out=None) -> None:
     print(f"{status}: {s['reason']}", file=out)
     print(f"  target {s['target']} at {s['target_mm']} mm; planner {s['planner']}, seed "
           f"{s['seed']}", file=out)
+    for line in s.get("scenario_edits") or []:
+        print(f"  scenario edit: {line}", file=out)
     print(f"  planning time {s['planning_time_s']:.3f} s (total {s['total_time_s']:.3f} s)",
           file=out)
     if s["success"]:
