@@ -134,31 +134,40 @@ def opening_site(scenario, target_point: np.ndarray, wall: str | None = None
     and the outer robot follow -- is opened there; if the axis misses it, at the wall point
     nearest the segment from the entry to the target.
     """
-    from tacter_ctrl.anatomy.sdf import inside_mesh
-
     for a in scenario.edits:
         if a.edit.kind == "sphenoidotomy":
             return np.asarray(a.edit.center, float), a.cut[0] if a.cut else ""
     if wall is None:
         raise PlanTargetError("no wall to open: name one (--open-wall) or declare a "
                               "sphenoidotomy in the scenario's edits:")
+    from tacter_ctrl.anatomy.clearance import exact_signed_distance
+
     s = scenario.structure(wall)
     e = scenario.entry
     reach = float(np.linalg.norm(np.asarray(target_point) - e.point)) + 0.03
-    t = np.arange(0.0, reach, 0.1e-3)
-    ray = e.point + t[:, None] * e.direction
-    inside = inside_mesh(s.vertices, s.faces, ray)
-    if inside.any():
-        idx = np.flatnonzero(inside)
-        run_end = idx[0]
-        while run_end + 1 < len(inside) and inside[run_end + 1]:
-            run_end += 1
-        return 0.5 * (ray[idx[0]] + ray[run_end]), wall
+    ray = e.point + np.arange(0.0, reach, 0.1e-3)[:, None] * e.direction
+    d, *_ = exact_signed_distance(s, ray)
+    i = int(np.argmin(d))
+    if d[i] <= s_reach_mm(s) * 1e-3:
+        # the stretch of the axis within 1 mm of its deepest point: through a plate, its
+        # thickness; through a natural ostium, the ostium -- its middle is the centre
+        near = d <= d[i] + 1e-3
+        a = b = i
+        while a > 0 and near[a - 1]:
+            a -= 1
+        while b + 1 < len(near) and near[b + 1]:
+            b += 1
+        return 0.5 * (ray[a] + ray[b]), wall
     seg = e.point + np.linspace(0, 1, 2000)[:, None] * (np.asarray(target_point) - e.point)
-    from tacter_ctrl.anatomy.clearance import exact_signed_distance
-
     d, *_ = exact_signed_distance(s, seg)
-    return seg[int(np.argmin(np.abs(d)))], wall
+    return seg[int(np.argmin(d))], wall
+
+
+def s_reach_mm(structure) -> float:
+    """How near the entry axis must pass a wall to open it there, mm (half its smallest
+    bounding-box side, at least 5 mm)."""
+    b = np.asarray(structure.bounds, float)
+    return max(5.0, 0.5e3 * float(np.min(b[1] - b[0])))
 
 
 def _plan_ok(scenario_path: Path, target, plan_kwargs: dict) -> tuple[bool, str]:
@@ -230,9 +239,7 @@ def suggest_opening(scenario_path: str | Path, target, *,
             return _resized(scenario_path, declared[0].edit.index, dia)
         entry = {"type": "sphenoidotomy", "center_mm": [round(float(x) * 1e3, 4)
                                                          for x in center],
-                 "diameter_mm": dia}
-        if wall:
-            entry["walls"] = [wall]
+                 "diameter_mm": dia}  # cuts every wall the disc meets, as a declared one
         return scenario_with_edits(scenario_path, [entry])
 
     hi = len(ladder) - 1

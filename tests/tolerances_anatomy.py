@@ -24,3 +24,12 @@ FD_GRADIENT = 1e-3
 REPORTED_CLEARANCE = 0.05e-3
 #: Exact evaluations agree with the brute-force oracle to round-off (AABB tree vs every face), m.
 EXACT_DISTANCE = 1e-9
+#: Volume removed by a CSG edit against the closed form (polygonal prism or box), relative:
+#: manifold3d's booleans are exact up to float rounding of the intersection vertices.
+CSG_VOLUME_REL = 1e-6
+#: The opening search answers a standard diameter (1 mm ladder): at most one step above the
+#: smallest diameter that works (the issue's acceptance: within 1 mm).
+OPENING_SEARCH_MM = 1.0
+#: Connectivity lattice of the sealed-target check (tacter_ctrl.anatomy.edits.SEAL_SPACING),
+#: mm: an opening within about one lattice step of the body's size may be called either way.
+SEAL_LATTICE_MM = 1.0

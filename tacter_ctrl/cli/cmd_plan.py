@@ -52,6 +52,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("-o", "--output", required=True, metavar="PLAN.json", help="plan file")
     add_planning_args(p)
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.add_argument("--suggest-opening", action="store_true",
+                   help="find the smallest standard sphenoidotomy (4-20 mm, 1 mm steps) that "
+                   "makes the target reachable (the scenario's declared one re-sized, else one "
+                   "in the wall that seals the target, on the entry axis); the plan written is "
+                   "the one through that opening")
+    p.add_argument("--open-wall", metavar="NAME",
+                   help="with --suggest-opening: the wall to open (default: the sealing one)")
     p.set_defaults(func=run)
 
 
@@ -121,6 +128,10 @@ def run(args) -> int:
         if not args.json:
             print(f"[plan] {msg}", file=sys.stderr)
 
+    if args.suggest_opening:
+        return _suggest(args, progress)
+    if args.open_wall:
+        raise InputError("--open-wall needs --suggest-opening")
     result, _ = plan_from_args(args, progress)
     save_plan(result.plan, args.output)
     if args.json:
@@ -128,4 +139,41 @@ def run(args) -> int:
     else:
         print_summary(result)
         print(f"  plan written to {args.output}")
+    return 0 if result.success else 1
+
+
+def _suggest(args, progress) -> int:
+    """``--suggest-opening``: bisect the standard openings, plan through the smallest."""
+    from planners.pipeline import plan, summary
+    from planners.plan_file import save_plan
+    from planners.problem import build_problem
+    from planners.surgery import suggest_opening
+
+    if not args.tolerance > 0:
+        raise InputError(f"--tolerance must be > 0 mm, got {args.tolerance}")
+    kw = {"planner": args.planner, "seed": args.seed, "time_limit": args.time_limit,
+          "goal_tolerance": args.tolerance * 1e-3}
+    target = parse_target(args.target)
+    sug = suggest_opening(scenario_path(args.scenario), target, wall=args.open_wall,
+                          plan_kwargs=kw, progress=progress)
+    if args.json:
+        doc = {"opening": sug.to_dict()}
+    else:
+        print(sug.message)
+        for t in sug.trials:
+            print(f"  tried {t.diameter_mm:g} mm: {'plans' if t.success else 'fails'} "
+                  f"({t.seconds:.1f} s)")
+    if sug.scenario is None:
+        if args.json:
+            print(json.dumps(doc))
+        return 1
+    kw.pop("goal_tolerance")
+    problem = build_problem(sug.scenario, target, goal_tolerance=args.tolerance * 1e-3)
+    result = plan(problem, **kw)
+    save_plan(result.plan, args.output)
+    if args.json:
+        print(json.dumps({**doc, **summary(result), "plan_file": str(args.output)}))
+    else:
+        print_summary(result)
+        print(f"  plan written to {args.output} (scenario with the opening: {sug.scenario})")
     return 0 if result.success else 1

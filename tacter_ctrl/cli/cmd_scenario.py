@@ -21,6 +21,15 @@ def register(subparsers) -> None:
     g.add_argument("variant", nargs="*", help="typical, narrow, deviated (default: all)")
     g.add_argument("-o", "--output", required=True, help="parent folder of the scenarios")
     g.add_argument("--seed", type=int, default=0, help="jitter seed (default 0)")
+    g.add_argument("--detailed", action="store_true",
+                   help="detailed anatomy: turbinate scrolls, cartilaginous and bony septum, "
+                   "ethmoid cells, and a closed sphenoid face (no opening unless declared)")
+    g.add_argument("--sphenoidotomy", type=float, metavar="MM",
+                   help="with --detailed or --cohort: declare a sphenoidotomy of this diameter "
+                   "around the ostium (a scenario edit)")
+    g.add_argument("--cohort", type=int, metavar="N",
+                   help="N literature-sampled phantoms (cohort_00 ...), each with a closed face "
+                   "and again with the --sphenoidotomy (default: the standard 12 mm; 0: none)")
     p.set_defaults(func=run, _parser=p)
 
 
@@ -34,6 +43,35 @@ def _resolve(file: str):
     return Path(file)
 
 
+def _generate(args: argparse.Namespace, variants: list[str]) -> int:
+    from tacter_ctrl.anatomy.phantom import (
+        STANDARD_SPHENOIDOTOMY_MM,
+        detailed_params,
+        write_cohort,
+        write_phantom,
+    )
+    from tacter_ctrl.errors import InputError
+
+    dia = args.sphenoidotomy
+    if dia is not None and not (dia == 0 or 2.0 <= dia <= 40.0):
+        raise InputError(f"--sphenoidotomy {dia:g}: give a diameter in mm (2-40), or 0 for none")
+    if args.cohort is not None:
+        if not 1 <= args.cohort <= 500:
+            raise InputError(f"--cohort {args.cohort}: give 1-500 phantoms")
+        dia = STANDARD_SPHENOIDOTOMY_MM if dia is None else dia
+        for p in write_cohort(args.output, args.cohort, args.seed,
+                              sphenoidotomy_mm=dia or None):
+            print(p)
+        return 0
+    if dia is not None and not args.detailed:
+        raise InputError("--sphenoidotomy needs --detailed (the simple phantoms have their "
+                         "opening built in) or --cohort")
+    for v in variants:
+        params = detailed_params(v, sphenoidotomy_mm=dia or None) if args.detailed else None
+        print(write_phantom(args.output, v, seed=args.seed, params=params))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run the chosen action; returns the exit status."""
     action = getattr(args, "scenario_command", None)
@@ -41,15 +79,14 @@ def run(args: argparse.Namespace) -> int:
         args._parser.print_help()
         return 1
     if action == "generate":
-        from tacter_ctrl.anatomy.phantom import VARIANTS, write_phantom
+        from tacter_ctrl.anatomy.phantom import VARIANTS
         from tacter_ctrl.errors import InputError
 
         variants = args.variant or list(VARIANTS)
         for v in variants:
             if v not in VARIANTS:
                 raise InputError(f"unknown phantom variant {v!r}: use {', '.join(VARIANTS)}")
-            print(write_phantom(args.output, v, seed=args.seed))
-        return 0
+        return _generate(args, variants)
     from tacter_ctrl.anatomy import load_scenario
 
     scenario = load_scenario(_resolve(args.file))
