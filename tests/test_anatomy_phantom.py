@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import math
 
 import numpy as np
 import pytest
@@ -131,3 +132,96 @@ def test_shipped_files_are_small():
     for name in SHIPPED:
         folder = shipped_scenario(name).parent
         assert sum(f.stat().st_size for f in folder.iterdir()) < 400_000
+
+
+# ----------------------------------------------------------- detailed and cohort phantoms
+def _exact_slack(scenario, pts, radii):
+    """Per-role minimum margin slack and its structure from exact mesh distances (libigl,
+    pseudonormal sign on these closed meshes; no grids), m."""
+    from tacter_ctrl.anatomy.sdf import exact_signed_distance
+
+    out = {}
+    for role in ("free_space", "wall", "critical"):
+        structs = scenario.with_role(role)
+        ds = np.array([exact_signed_distance(s.vertices, s.faces, pts, watertight=True)
+                       * (-1 if s.positive_inside else 1) - s.margin - radii for s in structs])
+        pick = np.argmax(ds, 0) if role == "free_space" else np.argmin(ds, 0)
+        d = ds[pick, np.arange(len(pts))]
+        i = int(np.argmin(d))
+        out[role] = (float(d[i]), structs[pick[i]].name)
+    return out
+
+
+def _axis_to_face(sc):
+    e = sc.entry
+    face = sc.landmarks["ostium_center"]
+    reach = float(np.dot(face - e.point, e.direction)) - 3.5e-3  # stop in front of the face
+    s = np.linspace(-25e-3, reach, 400)
+    return e.point + s[:, None] * e.direction, np.where(s < 0, SHAFT_RADIUS, OUTER_RADIUS)
+
+
+def test_detailed_phantom_anatomy(tmp_path):
+    """Scrolls keep the corridor width, the septum splits into cartilage and bone, the face
+    is bone pierced only by the natural ostium, and the corridor still admits the robot."""
+    from tacter_ctrl.anatomy.phantom import detailed_params
+
+    prm = detailed_params("typical")
+    sc = load_scenario(write_phantom(tmp_path, params=prm))
+    names = {s.name for s in sc.structures}
+    assert {"septal_cartilage", "bony_septum", "sphenoid_face", "ethmoid_bulla",
+            "ethmoid_cell_1"} <= names and "sphenoidotomy" not in names and "septum" not in names
+    for s in sc.structures:
+        assert s.mesh.is_watertight and s.mesh.volume > 0, s.name
+    mt = sc.structure("middle_turbinate").mesh
+    medial = mt.vertices[:, 0].min() * 1e3
+    assert medial == pytest.approx(prm.septum_half_thickness + prm.corridor_gap, abs=0.05)
+    # a scroll, not a solid: much less volume than the ellipsoid of the same extents
+    ext = (mt.bounds[1] - mt.bounds[0]) * 1e3
+    assert mt.volume * 1e9 < 0.5 * math.pi / 6 * np.prod(ext)
+    cart, bone = sc.structure("septal_cartilage").mesh, sc.structure("bony_septum").mesh
+    assert cart.bounds[0, 1] < bone.bounds[1, 1]  # they overlap: no gap in the septum
+    assert (cart.bounds[1, 1] - cart.bounds[0, 1]) * 1e3 == pytest.approx(
+        prm.cartilage_length + 0.5)
+    face = sc.structure("sphenoid_face").mesh
+    plate = np.prod((face.bounds[1] - face.bounds[0]) * 1e3)
+    hole = math.pi * (prm.ostium_width / 2) ** 2 * prm.face_thickness
+    assert face.volume * 1e9 == pytest.approx(plate - hole, rel=2e-2)  # 24-gon hole
+    slack = _exact_slack(sc, *_axis_to_face(sc))
+    assert min(v for v, _ in slack.values()) >= 0.0, slack
+
+
+def test_cohort_of_twenty_samples_the_literature(tmp_path):
+    """20 cohort phantoms: every sampled dimension inside its truncation bounds, sample means
+    within 3 standard errors of the cited means, the same person closed and opened, and every
+    corridor admits the straight robot up to the face."""
+    from tacter_ctrl.anatomy.phantom import (
+        COHORT_DISTRIBUTIONS,
+        STANDARD_SPHENOIDOTOMY_MM,
+        build_phantom,
+        cohort_params,
+    )
+
+    n = 20
+    prms = [cohort_params(i, seed=0) for i in range(n)]
+    assert prms[3] == cohort_params(3, seed=0)  # deterministic
+    assert prms[3] != cohort_params(3, seed=1)
+    values = {"ostium_distance": [p.ostium_distance for p in prms],
+              "ostium_angle_deg": [p.ostium_angle_deg for p in prms],
+              "intercarotid": [p.intercarotid for p in prms],
+              "ostium_width": [p.ostium_width for p in prms]}
+    for k, v in values.items():
+        mean, sd, lo, hi = COHORT_DISTRIBUTIONS[k]
+        assert lo <= min(v) and max(v) <= hi, k
+        assert abs(np.mean(v) - mean) <= 3 * sd / math.sqrt(n), (k, np.mean(v))
+    assert len({round(p.corridor_gap, 3) for p in prms}) == n  # they differ
+    opened = cohort_params(5, seed=0, sphenoidotomy_mm=STANDARD_SPHENOIDOTOMY_MM)
+    a, b = build_phantom(prms[5], 5), build_phantom(opened, 5)
+    for (na, _, ma, _), (nb, _, mb, _) in zip(a.structures, b.structures, strict=True):
+        assert na == nb and np.array_equal(ma.vertices, mb.vertices)
+    for i in (0, 7, 13, 19):
+        sc = load_scenario(write_phantom(tmp_path, params=prms[i], seed=i))
+        col = sc.landmarks["columella"]
+        d_face = np.linalg.norm(sc.landmarks["ostium_center"] - col) * 1e3
+        assert d_face == pytest.approx(prms[i].ostium_distance, abs=0.01)
+        slack = _exact_slack(sc, *_axis_to_face(sc))
+        assert min(v for v, _ in slack.values()) >= 0.0, (i, slack)

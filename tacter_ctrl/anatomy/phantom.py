@@ -114,6 +114,9 @@ COHORT_DISTRIBUTIONS = {
     "sinus_height": (22.0, 2.0, 18.5, 24.0),
     "vestibule_radius": (4.0, 0.3, 3.5, 4.6),
 }
+#: Room kept between the cohort's entry axis and the septum / middle turbinate, mm: the outer
+#: robot's radius 1.97 mm + the 0.5 mm wall margin + 0.3 mm.
+COHORT_AXIS_ROOM_MM = 2.77
 #: Share of cohort phantoms with a septal deviation toward the working side.
 COHORT_DEVIATION_RATE = 0.25
 
@@ -158,8 +161,13 @@ def cohort_params(index: int, seed: int = 0, *, sphenoidotomy_mm: float | None =
     base = PhantomParams()
     s = base.septum_half_thickness
     gap = d["corridor_gap"] + (bulge if deviated else 0.0)
-    lateral = d["ostium_medial_margin"] + d["ostium_width"] / 2
-    corridor_x = s + gap / 2 + (bulge / 2 if deviated else 0.0)
+    # the entry axis runs parallel to the septum at the ostium's distance from the midline,
+    # clamped into the corridor (septum or bulge .. middle turbinate) with room for the robot
+    # and its margins: a surgeon's line of sight to the face
+    room = COHORT_AXIS_ROOM_MM
+    lateral = float(np.clip(d["ostium_medial_margin"] + d["ostium_width"] / 2,
+                            s + (bulge if deviated else 0.0) + room, s + gap - room))
+    corridor_x = lateral
     tag = f"cohort_{index:02d}"
     name = tag + ("_closed" if sphenoidotomy_mm is None else f"_sphenoidotomy{sphenoidotomy_mm:g}")
     return replace(
@@ -234,7 +242,7 @@ def _scroll(medial_x: float, y_center: float, z_center: float, length: float, ra
 
     The cross-section (x-z plane) is an annular sector of outer ``radius`` whose most medial
     point is at ``medial_x`` (at full size), spanning ``arc_deg`` (degrees from +x, 180 =
-    medial); it is lofted along y over ``length`` with ends tapered to 40 % (blunt poles), so
+    medial); it is lofted along y over ``length`` with an elliptic taper to 15 % at the ends (like the ellipsoid it replaces), so
     the medial face is never nearer the septum than ``medial_x``. Closed and manifold.
     """
     import trimesh
@@ -242,7 +250,7 @@ def _scroll(medial_x: float, y_center: float, z_center: float, length: float, ra
     cx = medial_x + radius
     a = np.radians(np.linspace(arc_deg[0], arc_deg[1], arc_n))
     u = np.linspace(-1.0, 1.0, sections)
-    scale = 0.4 + 0.6 * np.sqrt(np.clip(1.0 - u ** 2, 0.0, 1.0))
+    scale = 0.15 + 0.85 * np.sqrt(np.clip(1.0 - u ** 2, 0.0, 1.0))
     rings = []
     for ui, sc in zip(u, scale, strict=True):
         ro, ri = radius * sc, max(radius * sc - thickness, 0.3)
@@ -266,8 +274,9 @@ def _scroll(medial_x: float, y_center: float, z_center: float, length: float, ra
             tri = [[o0, i0, o1], [o1, i0, i1]]
             faces += [t[::-1] for t in tri] if flip else tri
     mesh = trimesh.Trimesh(v, np.array(faces), process=True)
-    if mesh.volume < 0:
-        mesh.invert()
+    trimesh.repair.fix_normals(mesh)  # one consistent, outward winding (caps and strips)
+    if not (mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0):
+        raise RuntimeError("turbinate scroll mesh is not closed and consistently wound")
     return mesh
 
 
