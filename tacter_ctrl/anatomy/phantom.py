@@ -242,8 +242,9 @@ def _scroll(medial_x: float, y_center: float, z_center: float, length: float, ra
 
     The cross-section (x-z plane) is an annular sector of outer ``radius`` whose most medial
     point is at ``medial_x`` (at full size), spanning ``arc_deg`` (degrees from +x, 180 =
-    medial); it is lofted along y over ``length`` with an elliptic taper to 15 % at the ends (like the ellipsoid it replaces), so
-    the medial face is never nearer the septum than ``medial_x``. Closed and manifold.
+    medial); it is lofted along y over ``length`` with an elliptic taper to 15 % at the ends
+    (like the ellipsoid it replaces), so the medial face is never nearer the septum than
+    ``medial_x``. Closed, manifold and consistently wound.
     """
     import trimesh
 
