@@ -23,7 +23,12 @@ from planners.planner import (
 )
 from planners.postprocess import dense_samples, ftl_deviation, verify
 from planners.problem import PlanningProblem
-from planners.timing import axis_limits, axis_positions, time_parameterize
+from planners.timing import (
+    TRACKING_TIP_SPEED,
+    axis_limits,
+    axis_positions,
+    time_parameterize,
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -223,7 +228,7 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
     robot = problem.model.robot
     lim = axis_limits(robot)
     x = axis_positions(robot, Q, ver.strokes, lim.names)
-    t = time_parameterize(x, lim)
+    t = time_parameterize(x, lim, ver.tip, TRACKING_TIP_SPEED)
     counts = {name: np.rint(x[:, j] * lim.counts_per_unit[j]).astype(np.int64)
               for j, name in enumerate(lim.names)}
     fk = problem.fk

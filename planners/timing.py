@@ -11,6 +11,11 @@ Method: the path is piecewise linear between samples; with a path parameter adva
 per segment, forward/backward passes bound its rate by every axis' speed and acceleration
 (``v_max / |dx|``, ``a_max / |dx|``) and, at a sample where the direction changes, by the
 velocity jump each axis can take within :data:`CORNER_TIME`. Starts and ends at rest.
+
+Tip speed: the plan's tip also moves no faster than :data:`TRACKING_TIP_SPEED`, the speed at
+which the closed loop tracks it (see the constant). Without it a straight insertion runs at
+the base stage's full 5 mm/s, and the model error the estimator follows (it grows with the
+axial advance: a tilted base) outruns the loop.
 """
 
 from __future__ import annotations
@@ -22,6 +27,16 @@ import numpy as np
 
 #: Time over which a direction change at a sample is blended, s.
 CORNER_TIME = 0.05
+
+#: Largest tip speed of a plan, m/s: what the closed loop tracks within its accuracy
+#: (mean <= 0.5 mm, tests/test_ctrl_execute.py). The estimator follows a model error that
+#: changes with the configuration (a tilted base: ~23 um per mm of advance at 1.3 deg)
+#: through a 40 Hz tracker with 0.5-0.9 mm noise, so it lags by a time, not a distance: the
+#: error grows with the speed. Measured closed loop on the shipped phantoms' straight
+#: insertions to the ostium (narrow / deviated / typical, mean mm): tip at the base stage's
+#: full 5 mm/s 0.512 / 0.529 / 0.372, at 4 mm/s 0.378 / 0.388 / 0.289, at 3 mm/s
+#: 0.260 / 0.272 / 0.235. Surgeons advance an endoscope at a few mm/s.
+TRACKING_TIP_SPEED = 3.0e-3
 
 
 @dataclass(frozen=True)
@@ -88,11 +103,16 @@ def axis_positions(robot, q: np.ndarray, strokes: np.ndarray, names) -> np.ndarr
     return out
 
 
-def time_parameterize(x: np.ndarray, limits: AxisLimits) -> np.ndarray:
+def time_parameterize(x: np.ndarray, limits: AxisLimits, tip: np.ndarray | None = None,
+                      tip_speed: float | None = None) -> np.ndarray:
     """Sample times (k,) s for axis positions ``x`` (k, n_axes) under ``limits``.
 
+    tip : (k, 3) float, m, or None — the tip at each sample; with ``tip_speed`` (m/s) no
+    segment is faster than ``|dtip| / tip_speed``.
+
     The path parameter sigma advances per segment by the segment's time at full speed of its
-    slowest axis, ``dsigma = max_j |dx_j| / v_max_j``; then the rate ``r = dsigma/dt <= 1``
+    slowest axis (or of the tip), ``dsigma = max(max_j |dx_j| / v_max_j, |dtip| / v_tip)``;
+    then the rate ``r = dsigma/dt <= 1``
     keeps every axis within its speed, ``r' <= min_j a_max_j / |dx_j / dsigma|`` within its
     acceleration, and at a sample where the direction ``w = dx / dsigma`` changes,
     ``r <= min_j a_max_j CORNER_TIME / |w_j - w_j,prev|``.
@@ -103,6 +123,13 @@ def time_parameterize(x: np.ndarray, limits: AxisLimits) -> np.ndarray:
         return np.zeros(k)
     d = np.diff(x, axis=0)  # (k-1, n)
     ds = np.max(np.abs(d) / limits.v_max, axis=1)  # s at full speed
+    if tip is not None and tip_speed is not None:
+        tip = np.asarray(tip, float)
+        if tip.shape != (k, 3):
+            raise ValueError(f"tip: expected shape ({k}, 3), got {tip.shape}")
+        if not tip_speed > 0:
+            raise ValueError(f"tip_speed: must be > 0 m/s, got {tip_speed}")
+        ds = np.maximum(ds, np.linalg.norm(np.diff(tip, axis=0), axis=1) / tip_speed)
     moving = ds > 1e-12
     w = np.where(moving[:, None], d / np.where(moving, ds, 1.0)[:, None], 0.0)  # |w_j|<=v_j
     tiny = 1e-15

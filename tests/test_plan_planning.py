@@ -22,7 +22,13 @@ from tolerances_plan import (
 from planners.pipeline import plan
 from planners.planner import naive_path, plan_path
 from planners.problem import build_problem
-from planners.timing import axis_limits, axis_positions
+from planners.timing import (
+    TRACKING_TIP_SPEED,
+    AxisLimits,
+    axis_limits,
+    axis_positions,
+    time_parameterize,
+)
 from tacter_ctrl.anatomy import list_shipped_scenarios, shipped_scenario
 
 SCENARIOS = list_shipped_scenarios()
@@ -141,9 +147,27 @@ def test_timing_respects_actuator_limits():
     v = np.abs(np.diff(x, axis=0))[moving] / dt[moving, None]
     assert np.all(v <= lim.v_max * SPEED_SLACK)
     assert tr.duration > 0
+    # and the tip within the speed the closed loop tracks
+    v_tip = np.linalg.norm(np.diff(tr.tip, axis=0), axis=1)[moving] / dt[moving]
+    assert v_tip.max() <= TRACKING_TIP_SPEED * SPEED_SLACK
     # counts follow the axis positions
     for j, name in enumerate(lim.names):
         assert np.abs(tr.counts[name] - x[:, j] * lim.counts_per_unit[j]).max() <= 0.5 + 1e-6
+
+
+def test_tip_speed_limit_gives_the_trapezoid_of_a_straight_insertion():
+    """Oracle: a 30 mm insertion on one axis (5 mm/s, 20 mm/s^2) with the tip limited to
+    3 mm/s takes the trapezoid's L / v + v / a; without the tip limit, the axis's."""
+    lim = AxisLimits(("base_insertion",), np.array([5e-3]), np.array([20e-3]), np.array([1e6]))
+    x = np.linspace(0.0, 30e-3, 601)[:, None]
+    tip = np.column_stack([np.zeros(601), np.zeros(601), 30e-3 + x[:, 0]])
+    t = time_parameterize(x, lim, tip, 3e-3)
+    assert t[-1] == pytest.approx(30e-3 / 3e-3 + 3e-3 / 20e-3, rel=1e-2)
+    assert (np.diff(tip[:, 2]) / np.diff(t)).max() <= 3e-3 * (1 + 1e-9)
+    assert time_parameterize(x, lim)[-1] == pytest.approx(30e-3 / 5e-3 + 5e-3 / 20e-3,
+                                                          rel=1e-2)
+    with pytest.raises(ValueError, match="tip"):
+        time_parameterize(x, lim, tip[:-1], 3e-3)
 
 
 def test_model_frames_match_entry_base_pose():
