@@ -6,21 +6,16 @@ leader metric, time parameterisation, :class:`~planners.plan_file.Plan`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
-import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from planners.effort import direct_path, refine_path
 from planners.plan_file import BASE_AXES, Plan, PlanStats, Trajectory
-from planners.planner import (
-    DEFAULT_PLANNER,
-    DEFAULT_TIME_LIMIT,
-    PathResult,
-    _check_u_motion,
-    plan_path,
-)
+from planners.planner import DEFAULT_PLANNER, DEFAULT_TIME_LIMIT, PathResult, plan_path
 from planners.postprocess import dense_samples, ftl_deviation, verify
 from planners.problem import PlanningProblem
 from planners.timing import (
@@ -97,96 +92,24 @@ def closest_calls(ver, t: np.ndarray) -> tuple[dict, dict]:
             {r: call(a) for r, a in ver.roles.items()})
 
 
-def actuator_effort(problem: PlanningProblem, q: np.ndarray, q0: np.ndarray) -> np.ndarray:
-    """Actuator effort of moving from ``q0`` (5,) to each of ``q`` (k, 5): the sum over the
-    coordinates of the travel as a fraction of its range (a half-turn of roll costs as much
-    as half the insertion stroke, whatever it does to the body)."""
-    sp = problem.space
-    span = np.maximum(np.asarray(sp.hi) - np.asarray(sp.lo), 1e-12)
-    return np.sum(np.abs(np.atleast_2d(q) - q0) / span, axis=1)
-
-
-_LOW_EFFORT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
-
-
-def low_effort_goals(problem: PlanningProblem) -> np.ndarray:
-    """Goal candidates (k, 5) with little actuation: the IK re-solved with the base roll held
-    at 0 and at the roll that puts the outer robot's bending plane through the target, added
-    to the problem's IK goals; only valid ones within the goal tolerance are kept (cached per
-    problem: the IK runs once, like the problem's own goals)."""
-    from tacter_ctrl.ik import IKOptions, IKProblem, IKSolver
-
-    hit = _LOW_EFFORT.get(problem)
-    if hit is not None:
-        return hit
-    sp, ck = problem.space, problem.checker
-    T0 = problem.scenario.entry.base_pose(0.0, 0.0)
-    p_b = np.linalg.inv(T0) @ np.append(problem.target_point, 1.0)
-    rolls = [0.0, math.atan2(p_b[1], p_b[0])]
-    solver = IKSolver(problem.model, IKOptions(tol=min(problem.goal_tolerance, 1e-5)))
-    cands = []
-    for roll in rolls:
-        if not (sp.lo[1] <= roll <= sp.hi[1]):
-            continue
-        ik = IKProblem.in_anatomy(problem.target_point, T0,
-                                  free=("tensions", "translations", "base_insertion",
-                                        "base_roll"),
-                                  bounds={"base_insertion": (sp.lo[0], sp.hi[0]),
-                                          "base_roll": (roll, roll)})
-        r = solver.solve(ik)
-        if not r.success:
-            continue
-        c = r.coordinates
-        cands.append([c["base_insertion"], c["base_roll"], c["tension:outer"],
-                      c["tension:inner_left/inner_right"], c["translation:inner"]])
-    Q = np.clip(np.array(cands), sp.lo, sp.hi) if cands else np.zeros((0, 5))
-    if len(Q):
-        slack, tip, _, _ = ck.evaluate(Q)
-        ok = (slack >= ck.inflate) & (np.linalg.norm(tip - problem.target_point, axis=1)
-                                      <= problem.goal_tolerance)
-        Q = Q[ok]
-    _LOW_EFFORT[problem] = Q
-    return Q
-
-
-def direct_path(problem: PlanningProblem, seed: int = 1, tries: int = 4) -> PathResult | None:
-    """The obvious motion to one of the lowest-effort goals (:func:`low_effort_goals` and the
-    IK goals, by :func:`actuator_effort`): the phased maneuver (:func:`phased_path`) or else
-    the straight actuator motion, when clear (every segment checked like a planner edge).
-    None when no such motion is clear (then search)."""
-    ck, sp = problem.checker, problem.space
-    G = np.concatenate([low_effort_goals(problem), problem.goals.q])
-    s0, m0 = ck.state_checks, ck.motion_checks
-    t0 = time.perf_counter()
-    order = np.argsort(actuator_effort(problem, G, problem.start), kind="stable")
-    for i in order[:tries]:
-        for path in (phased_path(problem.start, G[i]), np.stack([problem.start, G[i]])):
-            U = sp.to_u(path)
-            if all(_check_u_motion(sp, ck, a, b) for a, b in zip(U[:-1], U[1:], strict=True)):
-                dt = time.perf_counter() - t0
-                return PathResult(True, "solved", "RRTConnect", seed, path, path, dt, 0.0,
-                                  math.nan, ck.state_checks - s0, ck.motion_checks - m0)
-    return None
-
-
-def phased_path(q0: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    """The paper's maneuver as waypoints (k, 5) from ``q0`` to ``goal``: (1) insert the base,
-    roll it and bend the outer robot (angle of attack), the inner robot retracted and
-    straight; (2) advance the inner robot along its straight line (follow-the-leader);
-    (3) bend the inner robot. Phases that move nothing are dropped."""
-    a = np.array([goal[0], goal[1], goal[2], q0[3], q0[4]])
-    b = np.array([goal[0], goal[1], goal[2], q0[3], goal[4]])
-    out = [np.asarray(q0, float)]
-    for w in (a, b, np.asarray(goal, float)):
-        if np.any(np.abs(w - out[-1]) > 1e-12):
-            out.append(w)
-    return np.array(out)
+def _refined(problem: PlanningProblem, res: PathResult, say) -> PathResult:
+    """RRTConnect's path after the effort refinement (:func:`planners.effort.refine_path`);
+    its time counts as simplification."""
+    ref = refine_path(problem, res.path)
+    say(f"effort refinement: actuator effort {ref.effort_before:.3f} -> "
+        f"{ref.effort_after:.3f} ({ref.time:.3f} s)")
+    return dataclasses.replace(res, path=ref.path, simplify_time=res.simplify_time + ref.time,
+                               motion_checks=res.motion_checks + ref.motion_checks)
 
 
 def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1,
-         time_limit: float = DEFAULT_TIME_LIMIT, progress=None) -> PlanResult:
+         time_limit: float = DEFAULT_TIME_LIMIT, progress=None,
+         refine: bool = True) -> PlanResult:
     """Plan, post-process and package a plan for ``problem`` (never raises for an unreachable
     target: ``success`` False with a reason).
+
+    RRTConnect first tries the obvious motion (:func:`planners.effort.direct_path`); a searched
+    path is then refined for actuator effort (``refine``, :func:`planners.effort.refine_path`).
 
     Raises
     ------
@@ -211,6 +134,8 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
     if res is None:
         say(f"planning with {planner} (seed {seed}, time limit {time_limit:g} s)")
         res = plan_path(problem, planner, seed, time_limit)
+        if res.success and planner == "RRTConnect" and refine:
+            res = _refined(problem, res, say)
     if not res.success:
         if not problem.goals.empty:
             reason = res.reason

@@ -196,3 +196,23 @@ def test_plan_path_seeded_and_bad_planner():
         plan_path(pb, planner="PRMfoo")
     with pytest.raises(PlanningError, match="time limit"):
         plan_path(pb, time_limit=0)
+
+
+def test_effort_refinement_drops_the_searched_roll_and_keeps_the_path_clear():
+    """RRTConnect's path to the ostium (straight ahead) rolls a straight robot; the effort
+    refinement is a Pareto step (effort and body motion no higher), clear, ends at a goal,
+    and does not roll for nothing."""
+    from planners.effort import motion_clear, path_effort, path_length_u, refine_path
+
+    pb = problem("typical", "sphenoid_ostium")
+    r = plan_path(pb, "RRTConnect", seed=1, time_limit=5.0)
+    assert r.success
+    ref = refine_path(pb, r.path)
+    assert ref.effort_after <= ref.effort_before + 1e-12
+    assert ref.effort_before == pytest.approx(path_effort(pb, r.path))
+    assert path_length_u(pb, ref.path) <= path_length_u(pb, r.path) + 1e-9
+    assert np.allclose(ref.path[0], pb.start) and motion_clear(pb, ref.path)
+    tip = pb.fk.to_anatomy(pb.fk.evaluate(ref.path[-1:])[0])[0]
+    assert np.linalg.norm(tip - pb.target_point) <= GOAL_TOL
+    roll = np.abs(np.diff(ref.path[:, 1])).sum()
+    assert roll <= min(np.radians(5.0), np.abs(np.diff(r.path[:, 1])).sum() + 1e-12)
