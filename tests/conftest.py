@@ -54,12 +54,29 @@ def rig_cfg(robot):
     return rig_config(robot)
 
 
+class _PaperPlans(dict):
+    """name -> plan of a paper configuration, made on first use (the default run uses five of
+    the twelve; each costs about 0.4 s of model solves)."""
+
+    def __init__(self, model):
+        super().__init__()
+        self._model = model
+
+    def __missing__(self, name):
+        from tacter_ctrl.control.trajectories import paper_configurations
+
+        plans = paper_configurations(self._model, only=(name,))
+        if name not in plans:
+            raise KeyError(f"{name!r} is not one of the paper's configurations")
+        self[name] = plans[name]
+        return self[name]
+
+
 @pytest.fixture(scope="session")
 def paper_plans(model):
-    """The paper's twelve validation configurations as plans (``paper_configurations``)."""
-    from tacter_ctrl.control.trajectories import paper_configurations
-
-    return paper_configurations(model)
+    """The paper's twelve validation configurations as plans (``paper_configurations``),
+    each made when a test first asks for it."""
+    return _PaperPlans(model)
 
 
 @pytest.fixture(scope="session")

@@ -20,27 +20,40 @@ def env(robot, model, rig_cfg, paper_plans):
     return robot, model, rig_cfg, paper_plans
 
 
-def _rig(robot, cfg, plan, seed=0):
+#: Simulation step of the rig in the default-run cases, s: 2.5 ms (the rig's default is 1 ms)
+#: halves the simulation's cost; the control loop runs at 200 Hz either way and the tip errors
+#: of these cases differ by < 0.04 mm between the two (measured). The slow tier's twelve paper
+#: configurations and phantom plans run on the 1 ms rig.
+FAST_RIG_DT = 2.5e-3
+
+
+def _rig(robot, cfg, plan, seed=0, dt=1e-3):
     start, _ = plan_axis_targets(plan.trajectory, cfg)
-    return SimulatedRig(robot, cfg, seed=seed,
+    return SimulatedRig(robot, cfg, seed=seed, dt=dt,
                         initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
 
 
-def test_open_loop_error_like_the_paper(env):
+@pytest.fixture(scope="module")
+def open_loop_bent(env):
+    """OB-IF-L open loop (the paper's outer-bent, inner-far case), run once for the module."""
     robot, model, cfg, plans = env
-    with _rig(robot, cfg, plans["OB-IF-L"]) as rig:
-        res = execute_plan(plans["OB-IF-L"], rig, model)
+    with _rig(robot, cfg, plans["OB-IF-L"], dt=FAST_RIG_DT) as rig:
+        return execute_plan(plans["OB-IF-L"], rig, model)
+
+
+def test_open_loop_error_like_the_paper(open_loop_bent):
+    res = open_loop_bent
     assert res.completed and not res.closed_loop
     lo, hi = OPEN_LOOP_MEAN_RANGE_M
     assert lo <= res.mean_error <= hi
     assert res.errors.shape == (30,) and res.tip_actual.shape == (30, 3)
 
 
-def test_closed_loop_meets_the_targets_on_a_bent_configuration(env):
+def test_closed_loop_meets_the_targets_on_a_bent_configuration(env, open_loop_bent):
     robot, model, cfg, plans = env
-    with _rig(robot, cfg, plans["OB-IF-L"]) as rig:
-        open_loop = execute_plan(plans["OB-IF-L"], rig, model)
-    with _rig(robot, cfg, plans["OB-IF-L"]) as rig, SimulatedTracker(rig, seed=1) as tr:
+    open_loop = open_loop_bent
+    with _rig(robot, cfg, plans["OB-IF-L"], dt=FAST_RIG_DT) as rig, \
+            SimulatedTracker(rig, seed=1) as tr:
         res = execute_plan(plans["OB-IF-L"], rig, model, tracker=tr)
     assert res.closed_loop and res.completed
     assert res.mean_error <= CLOSED_LOOP_MEAN_M, res.summary()
@@ -116,7 +129,7 @@ def test_closed_loop_tracker_dropout_bounded(env):
     ``DROPOUT_DEVIATION_M`` of the plan during the gap and re-converges afterwards."""
     robot, model, cfg, plans = env
     plan = plans["OB-IH-L"]
-    with _rig(robot, cfg, plan) as rig, SimulatedTracker(rig, seed=1) as tr:
+    with _rig(robot, cfg, plan, dt=FAST_RIG_DT) as rig, SimulatedTracker(rig, seed=1) as tr:
         drop = _DropoutTracker(tr, rig)
         res = execute_plan(plan, rig, model, tracker=drop,
                            progress=lambda f: drop.arm() if f >= 0.2 else None)

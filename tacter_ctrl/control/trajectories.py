@@ -17,6 +17,7 @@ IF is capped at the robot file's 30 mm translation travel.
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -89,9 +90,10 @@ def trajectory_from_strokes(model, t, strokes, translation, base_insertion=None,
 
 def paper_configurations(model, n_poses: int = 30, duration: float = 6.0,
                          tension_cap: float = 5.0, outer_bent_tension: float = 4.0,
-                         max_inner_stroke: float = 3.8e-3, min_stroke: float = -3.9e-3
-                         ) -> dict[str, SimplePlan]:
-    """The paper's twelve TACTER configurations (``"OS-IN-L"`` ... ``"OB-IF-R"``).
+                         max_inner_stroke: float = 3.8e-3, min_stroke: float = -3.9e-3,
+                         only: Collection[str] | None = None) -> dict[str, SimplePlan]:
+    """The paper's twelve TACTER configurations (``"OS-IN-L"`` ... ``"OB-IF-R"``), or only
+    those named in ``only``.
 
     Each loads one inner tendon in ``n_poses`` samples over ``duration`` s up to its maximum
     stroke or ``tension_cap`` N (whichever comes first), the outer tendon held at 0 or
@@ -110,6 +112,9 @@ def paper_configurations(model, n_poses: int = 30, duration: float = 6.0,
         for label, tr in zip(("IN", "IH", "IF"), trs, strict=True):
             for side, tendon, other in (("L", "inner_left", "inner_right"),
                                         ("R", "inner_right", "inner_left")):
+                name = f"{o}-{label}-{side}"
+                if only is not None and name not in only:
+                    continue
                 j, jo = names.index(tendon), names.index(other)
                 rows = []
                 for T in np.linspace(0.0, tension_cap, 4 * n_poses):
@@ -127,6 +132,5 @@ def paper_configurations(model, n_poses: int = 30, duration: float = 6.0,
                               for c in range(S.shape[1])]).T
                 t = np.linspace(0.0, duration, n_poses)
                 traj = trajectory_from_strokes(model, t, S, np.full(n_poses, tr))
-                name = f"{o}-{label}-{side}"
                 out[name] = SimplePlan(traj, name=name)
     return out
