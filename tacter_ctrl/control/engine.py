@@ -22,6 +22,13 @@ Two policies share one interface (:class:`Policy`): :class:`OpenLoopPolicy` (the
 positions ``lead`` s ahead) and :class:`ClosedLoopPolicy` (the
 :class:`~tacter_ctrl.control.loop.ClosedLoop` estimator + controller, with the outer loop's
 roll schedule). SI throughout: m, rad, s, N.
+
+The pieces every control loop on a rig uses, plan or not, are here too: :func:`send_axes`
+(axis positions to the rig), :func:`control_tick` (one tick: a policy's ``command(t)`` to the
+rig, wait a tick of rig time, the rig's fault state) and :func:`true_tip` (the rig's truth
+when it :class:`~hardware.capabilities.KnowsTrueTip`). :func:`run_ticks` and teleoperation's
+tick (:class:`~tacter_ctrl.control.teleop.TeleopSession`, policy
+:class:`~tacter_ctrl.control.teleop.TeleopPolicy`) both go through :func:`control_tick`.
 """
 
 from __future__ import annotations
@@ -42,8 +49,44 @@ from tacter_ctrl.control.executor import (
     plan_axis_targets,
 )
 
-__all__ = ["ClosedLoopPolicy", "OpenLoopPolicy", "Policy", "Recorder", "RunSetup", "StartHold",
-           "approach", "make_policy", "run_plan", "run_ticks", "score"]
+__all__ = ["ClosedLoopPolicy", "Commands", "OpenLoopPolicy", "Policy", "Recorder", "RunSetup",
+           "StartHold", "approach", "control_tick", "make_policy", "run_plan", "run_ticks",
+           "score", "send_axes", "true_tip"]
+
+
+# ------------------------------------------------------------------- one tick on a rig
+class Commands(Protocol):
+    """Anything that gives the rig's axis positions for run time ``t`` s."""
+
+    def command(self, t: float) -> np.ndarray:
+        """(n_axes,) m / rad, rig axis order."""
+        ...
+
+
+def send_axes(rig, pos) -> None:
+    """Command the rig's axes to ``pos`` (n_axes,) m / rad, rig axis order."""
+    rig.command(positions=dict(zip(rig.cfg.axis_names, map(float, pos), strict=True)))
+
+
+def control_tick(rig, policy: Commands, t: float, dt: float) -> bool:
+    """One control tick: ``policy.command(t)`` to the rig, then ``dt`` s of rig time.
+
+    Returns
+    -------
+    bool
+        False when the rig has faulted (it holds; the caller stops).
+    """
+    send_axes(rig, policy.command(t))
+    rig.wait(dt)
+    return rig.fault is None
+
+
+def true_tip(rig) -> np.ndarray | None:
+    """(3,) m, the rig's true tip in its base frame now, or None when the rig does not
+    :class:`~hardware.capabilities.KnowsTrueTip`."""
+    if not isinstance(rig, KnowsTrueTip):
+        return None
+    return np.asarray(rig.true_tip_pose()[0], dtype=float)
 
 
 # ------------------------------------------------------------------------------ the set-up
@@ -73,7 +116,7 @@ class RunSetup:
 
     def send(self, pos) -> None:
         """Command the rig's axes to ``pos`` (n_axes,) m / rad."""
-        self.rig.command(positions=dict(zip(self.names, map(float, pos), strict=True)))
+        send_axes(self.rig, pos)
 
     def take_events(self) -> None:
         """Keep the rig's faults and warnings (travel and speed clamps are routine)."""
@@ -433,10 +476,9 @@ def run_ticks(s: RunSetup, policy: Policy, rec: Recorder,
             k_next += 1
         if t >= t_end - 1e-9:
             return True
-        s.send(policy.command(t))
+        ok = control_tick(rig, policy, t, s.dtc)
         rec.ticks += 1
-        rig.wait(s.dtc)
-        if rig.fault is not None:
+        if not ok:
             return False
         if progress is not None and t >= next_progress:
             progress(min(1.0, t / max(t_end, 1e-9)))

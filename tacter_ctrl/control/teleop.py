@@ -21,6 +21,13 @@ reached through IK (:class:`tacter_ctrl.ik.IKSolver`): the axis targets it gives
 approached at the speed limits while the tip loop servoes onto the point.
 A rig fault or an input source that raises stops the rig (safe state).
 
+The tick runs on the run engine's pieces (:mod:`tacter_ctrl.control.engine`): the session's
+:class:`TeleopPolicy` is a policy with ``command(t)`` like the plan runs' open- and
+closed-loop policies, and each tick is :func:`~tacter_ctrl.control.engine.control_tick`
+(command, wait one tick of rig time, fault state); the true tip shown comes from
+:func:`~tacter_ctrl.control.engine.true_tip` (rigs that declare
+:class:`~hardware.capabilities.KnowsTrueTip`).
+
 Input sources: :class:`KeyboardInput` (curses keys), :class:`ScriptedInput` (programmatic and
 ``--input script:FILE``). A gamepad or a 3D mouse (SpaceMouse) is one more class with
 ``poll(now)``: read the device's axes (e.g. ``pygame.joystick`` or ``pyspacenavigator``,
@@ -38,10 +45,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from tacter_ctrl.control.engine import control_tick, true_tip
 from tacter_ctrl.errors import InputError, TacterError
 
 __all__ = ["GamepadInput", "InputSource", "KeyboardInput", "ScriptedInput", "TeleopCommand",
-           "TeleopError", "TeleopOptions", "TeleopSession", "TeleopStatus"]
+           "TeleopError", "TeleopOptions", "TeleopPolicy", "TeleopSession", "TeleopStatus"]
 
 FRAMES = ("base", "camera")
 
@@ -230,6 +238,38 @@ class TeleopStatus:
     critical_structure: str = ""
 
 
+class TeleopPolicy:
+    """Teleoperation as a run-engine policy (:class:`tacter_ctrl.control.engine.Commands`).
+
+    ``command(t)`` is one closed-loop step: toward the IK target's axis positions (ramped at
+    the speed limits, the tip loop on top) when one is set, else the tip velocity
+    ``velocity`` (3,) m/s, base frame, plus the pull back to the desired tip.
+    """
+
+    closed_loop = True
+
+    def __init__(self, session: TeleopSession):
+        self.session = session
+        self.velocity = np.zeros(3)
+
+    def command(self, t: float) -> np.ndarray:
+        ses = self.session
+        loop = ses.loop
+        if ses.a_goal is not None:
+            ctl = loop.controller
+            cap = ctl.o.speed_fraction * ctl.vmax * ses.dt
+            ses._ff = ses._ff + np.clip(ses.a_goal - ses._ff, -cap, cap)
+            loop.sense()
+            cmd = ctl.track(ses._ff, ses.target, loop.estimator.bias, ses.dt).command
+            loop._cmd = cmd
+            loop.estimator.set_command(cmd)
+            return cmd
+        v = self.velocity
+        if ses.p_des is not None:
+            v = v + ses.o.position_gain * (ses.p_des - loop.estimated_tip())
+        return loop.velocity_step(v)
+
+
 class TeleopSession:
     """Closed-loop teleoperation on a connected rig and tracker.
 
@@ -279,6 +319,8 @@ class TeleopSession:
         self.status: TeleopStatus | None = None
         self._next_bridge = -math.inf
         self._ik = None
+        self._ff = None
+        self.policy = TeleopPolicy(self)
 
     # -- setup -------------------------------------------------------------------------------
     def start(self, settle: float = 1.0) -> None:
@@ -340,24 +382,10 @@ class TeleopSession:
         return ev.R @ v
 
     def _step(self, v_base: np.ndarray) -> None:
-        loop = self.loop
-        if self.a_goal is not None:
-            # goto a target: the axis feed-forward ramps to the IK solution at the speed
-            # limits, the tip loop (DLS on the estimated tip) corrects on top
-            ctl = loop.controller
-            cap = ctl.o.speed_fraction * ctl.vmax * self.dt
-            self._ff = self._ff + np.clip(self.a_goal - self._ff, -cap, cap)
-            loop.sense()
-            cmd = ctl.track(self._ff, self.target, loop.estimator.bias, self.dt).command
-            loop._cmd = cmd
-            loop.estimator.set_command(cmd)
-        else:
-            v = v_base
-            if self.p_des is not None:
-                v = v + self.o.position_gain * (self.p_des - loop.estimated_tip())
-            cmd = loop.velocity_step(v)
-        self.rig.command(positions=dict(zip(self.names, map(float, cmd), strict=True)))
-        self.rig.wait(self.dt)
+        """One engine tick of the :class:`TeleopPolicy` at tip velocity ``v_base`` (3,) m/s
+        (the fault state is read by :meth:`tick`)."""
+        self.policy.velocity = v_base
+        control_tick(self.rig, self.policy, self.rig.now(), self.dt)
 
     def tick(self) -> bool:
         """One control tick. Returns False once the session has ended (quit or fault)."""
@@ -439,9 +467,7 @@ class TeleopSession:
         st = loop.controller.last
         f = self.rig.read()
         tip = loop.estimated_tip()
-        true = None
-        if hasattr(self.rig, "true_tip_pose"):
-            true = np.asarray(self.rig.true_tip_pose()[0], dtype=float)
+        true = true_tip(self.rig)
         des = self.setpoint
         crit, crit_name = self._critical()
         self.status = TeleopStatus(
