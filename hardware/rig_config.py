@@ -344,13 +344,19 @@ def _keys(d: Any, where: str, required: set, optional: set, source: str) -> Mapp
     if not isinstance(d, Mapping):
         raise RigConfigError(where.rstrip("."), f"must be a mapping, got {type(d).__name__}",
                              source)
+    # unknown keys first: a misspelled key is also a missing one, and the typo is the news
+    unknown = sorted(set(d) - required - optional)
+    if unknown:
+        import difflib
+
+        known = ", ".join(sorted(required | optional))
+        close = difflib.get_close_matches(str(unknown[0]), sorted(required | optional), n=1)
+        hint = f"did you mean {close[0]}? " if close else ""
+        raise RigConfigError(f"{where}{unknown[0]}", f"unknown key; {hint}known: {known}",
+                             source)
     missing = sorted(required - set(d))
     if missing:
         raise RigConfigError(f"{where}{missing[0]}", "missing; add it to the robot file", source)
-    unknown = sorted(set(d) - required - optional)
-    if unknown:
-        known = ", ".join(sorted(required | optional))
-        raise RigConfigError(f"{where}{unknown[0]}", f"unknown key; known: {known}", source)
     return d
 
 

@@ -23,6 +23,7 @@ from planners.timing import (
     axis_positions,
     time_parameterize,
 )
+from tacter_ctrl.plans.identity import robot_sha256, scenario_sha256
 from tacter_ctrl.plans.types import BASE_AXES, Plan, PlanStats, Trajectory
 
 
@@ -122,7 +123,8 @@ def plan(problem: PlanningProblem, planner: str = DEFAULT_PLANNER, seed: int = 1
     t0 = time.perf_counter()
     base = dict(scenario=str(problem.scenario_path), target_name=problem.target_name,
                 target_point=problem.target_point, robot_file=str(problem.robot_file),
-                planner=planner, seed=int(seed))
+                planner=planner, seed=int(seed), robot_sha256=robot_sha256(problem.robot_file),
+                scenario_sha256=scenario_sha256(problem.scenario))
     if problem.goals.empty and not problem.target_reachable and problem.target_note:
         reason = f"{problem.goals.reason} (scenario: {problem.target_note})"
     else:

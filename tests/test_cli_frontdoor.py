@@ -88,3 +88,52 @@ def test_version_and_negative_vectors_on_every_command(tmp_path):
                         "-0.01,0,0", "--json"], capture_output=True, text=True, cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["tip_position_mm"][0] < 0      # pushed toward -x
+
+
+# ------------------------------------------------------------- plans for another robot/scenario
+def _tiny_plan(model, path, **hashes):
+    """A three-sample plan (0.4 s, a small outer stroke) for the shipped robot and phantom,
+    with the given content hashes (default: the true ones)."""
+    import numpy as np
+
+    from tacter_ctrl.anatomy import load_scenario, shipped_scenario
+    from tacter_ctrl.plans import Plan, PlanStats, save_plan
+    from tacter_ctrl.plans.build import trajectory_from_strokes
+    from tacter_ctrl.plans.identity import robot_sha256, scenario_sha256
+
+    sc_path = shipped_scenario("typical")
+    strokes = np.zeros((3, model.n_t))
+    strokes[:, 0] = [0.0, 5e-6, 1e-5]
+    tr = trajectory_from_strokes(model, [0.0, 0.2, 0.4], strokes, np.zeros(3))
+    true = {"robot_sha256": robot_sha256(model.robot.source),
+            "scenario_sha256": scenario_sha256(load_scenario(sc_path))}
+    plan = Plan(scenario=str(sc_path), target_name="point", target_point=tr.tip[-1],
+                robot_file=str(model.robot.source), planner="test", seed=0, success=True,
+                stats=PlanStats(), trajectory=tr, **{**true, **hashes})
+    save_plan(plan, path)
+    return path
+
+
+@pytest.mark.parametrize("field, what", [("robot_sha256", "robot file"),
+                                         ("scenario_sha256", "scenario")])
+def test_execute_refuses_a_plan_for_another_robot_or_scenario(model, tmp_path, field, what):
+    plan = _tiny_plan(model, tmp_path / "plan.json", **{field: "0" * 64})
+    r = tacter("execute", str(plan), "--open-loop", "--no-tracker")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert f"the plan was made for another {what}" in r.stderr
+    assert "sha256 000000000000" in r.stderr and "--force" in r.stderr
+
+
+def test_execute_force_runs_it_with_a_warning_and_old_plans_still_run(model, tmp_path):
+    plan = _tiny_plan(model, tmp_path / "plan.json", robot_sha256="0" * 64)
+    r = tacter("execute", str(plan), "--open-loop", "--no-tracker", "--force", "--json")
+    assert r.returncode == 0, r.stderr
+    assert "warning: the plan was made for another robot file" in r.stderr
+    assert "running it anyway (--force)" in r.stderr and json.loads(r.stdout)["completed"]
+    # a plan file from before the hashes (no keys at all) loads and runs, with a note
+    doc = json.loads(plan.read_text())
+    del doc["robot_file_sha256"], doc["scenario_sha256"]
+    plan.write_text(json.dumps(doc))
+    r = tacter("execute", str(plan), "--open-loop", "--no-tracker")
+    assert r.returncode == 0, r.stderr
+    assert "the plan stores no robot file hash (written by an older tacter)" in r.stderr

@@ -260,7 +260,7 @@ def closest_approach(pb) -> float:
         bounds = {"base_insertion": (sp.lo[0], sp.hi[0]), "base_roll": (sp.lo[1], sp.hi[1])}
         if frac is not None:
             t = sp.lo[4] + frac * (sp.hi[4] - sp.lo[4])
-            bounds["translation:inner"] = (t, t)
+            bounds["inner_translation"] = (t, t)
         ikp = IKProblem.in_anatomy(pb.target_point, T0, free=("tensions", "translations",
                                                               "base_insertion", "base_roll"),
                                    bounds=bounds)

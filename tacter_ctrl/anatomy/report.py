@@ -29,37 +29,71 @@ def in_free_space(scenario: Scenario, point: np.ndarray) -> bool:
                for s in scenario.with_role("free_space"))
 
 
+def summary_data(scenario: Scenario) -> dict:
+    """The numbers of :func:`summary`, JSON-ready (lengths in mm, volumes in mm^3)."""
+    e = scenario.entry
+    out: dict = {"name": scenario.name, "source": str(scenario.source),
+                 "coordinates": scenario.coordinates, "units": scenario.units,
+                 "robot_file": None if scenario.robot_file is None else str(scenario.robot_file),
+                 "bounds_mm": np.round(scenario.bounds * 1e3, 3).tolist(), "structures": [],
+                 "entry": None, "targets": []}
+    for s in scenario.structures:
+        m = s.mesh
+        out["structures"].append({
+            "name": s.name, "role": s.role, "margin_mm": round(s.margin * 1e3, 6),
+            "faces": len(s.faces), "volume_mm3": round(abs(m.volume) * 1e9, 3),
+            "watertight": bool(m.is_watertight),
+            "bounds_mm": np.round(s.bounds * 1e3, 3).tolist()})
+    if e is not None:
+        out["entry"] = {"point_mm": np.round(e.point * 1e3, 3).tolist(),
+                        "direction": np.round(e.direction, 6).tolist(),
+                        "roll_reference": np.round(e.roll_reference, 6).tolist(),
+                        "insertion_mm": [e.insertion_range[0] * 1e3, e.insertion_range[1] * 1e3],
+                        "reach_mm": e.insertion_range[1] * 1e3 + REACH_BEYOND_BASE_MM}
+    for t in scenario.targets:
+        name, d = nearest_critical(scenario, t.point)
+        out["targets"].append({
+            "name": t.name, "point_mm": np.round(t.point * 1e3, 3).tolist(),
+            "from_entry_mm": (None if e is None
+                              else round(float(np.linalg.norm(t.point - e.point)) * 1e3, 3)),
+            "nearest_critical": name,
+            "nearest_critical_mm": None if name is None else round(d * 1e3, 3),
+            "in_free_space": in_free_space(scenario, t.point), "reachable": bool(t.reachable),
+            "reason": t.reason or None})
+    return out
+
+
 def summary(scenario: Scenario) -> str:
     """Human-readable summary: structures (role, margin, volume, watertight, bounds), entry,
     targets with their distance to the nearest critical structure. Lengths in mm."""
-    lines = [f"scenario {scenario.name!r} ({scenario.source})",
-             f"  convention {scenario.coordinates}, file unit {scenario.units}, robot "
-             f"{scenario.robot_file or '-'}"]
-    b = scenario.bounds * 1e3
+    d = summary_data(scenario)
+    lines = [f"scenario {d['name']!r} ({d['source']})",
+             f"  convention {d['coordinates']}, file unit {d['units']}, robot "
+             f"{d['robot_file'] or '-'}"]
+    b = np.asarray(d["bounds_mm"])
     lines.append(f"  bounds mm: min {np.round(b[0], 1).tolist()} max {np.round(b[1], 1).tolist()}")
-    lines.append(f"  {len(scenario.structures)} structures:")
+    lines.append(f"  {len(d['structures'])} structures:")
     lines.append(f"    {'name':22s} {'role':13s} {'margin':>6s} {'faces':>6s} {'volume mm3':>11s} "
                  f"{'closed':>6s}  bounds mm (min .. max)")
-    for s in scenario.structures:
-        m = s.mesh
-        lo, hi = np.round(s.bounds * 1e3, 1)
-        lines.append(f"    {s.name:22s} {s.role:13s} {s.margin * 1e3:6.2f} {len(s.faces):6d} "
-                     f"{abs(m.volume) * 1e9:11.1f} {'yes' if m.is_watertight else 'NO':>6s}  "
+    for s in d["structures"]:
+        lo, hi = np.round(np.asarray(s["bounds_mm"]), 1)
+        lines.append(f"    {s['name']:22s} {s['role']:13s} {s['margin_mm']:6.2f} {s['faces']:6d} "
+                     f"{s['volume_mm3']:11.1f} {'yes' if s['watertight'] else 'NO':>6s}  "
                      f"{lo.tolist()} .. {hi.tolist()}")
-    e = scenario.entry
-    lines.append(f"  entry: point {np.round(e.point * 1e3, 2).tolist()} mm, direction "
-                 f"{np.round(e.direction, 4).tolist()}, roll reference "
-                 f"{np.round(e.roll_reference, 4).tolist()}, insertion "
-                 f"{e.insertion_range[0] * 1e3:g}..{e.insertion_range[1] * 1e3:g} mm")
-    reach = e.insertion_range[1] * 1e3 + REACH_BEYOND_BASE_MM
-    lines.append(f"  targets (reach from entry <= {reach:g} mm assuming 60 mm of robot beyond "
-                 "the base):")
-    for t in scenario.targets:
-        name, d = nearest_critical(scenario, t.point)
-        dist_entry = np.linalg.norm(t.point - e.point) * 1e3
-        crit = f"{d * 1e3:6.2f} mm to {name}" if name else "no critical structure"
-        free = "in free space" if in_free_space(scenario, t.point) else "OUTSIDE free space"
-        flag = "" if t.reachable else f"  [unreachable: {t.reason}]"
-        lines.append(f"    {t.name:24s} {np.round(t.point * 1e3, 1).tolist()} mm, "
-                     f"{dist_entry:6.1f} mm from entry, {crit}, {free}{flag}")
+    e = d["entry"]
+    if e is not None:
+        lines.append(f"  entry: point {np.round(e['point_mm'], 2).tolist()} mm, direction "
+                     f"{np.round(e['direction'], 4).tolist()}, roll reference "
+                     f"{np.round(e['roll_reference'], 4).tolist()}, insertion "
+                     f"{e['insertion_mm'][0]:g}..{e['insertion_mm'][1]:g} mm")
+        lines.append(f"  targets (reach from entry <= {e['reach_mm']:g} mm assuming 60 mm of "
+                     "robot beyond the base):")
+    for t in d["targets"]:
+        crit = (f"{t['nearest_critical_mm']:6.2f} mm to {t['nearest_critical']}"
+                if t["nearest_critical"] else "no critical structure")
+        free = "in free space" if t["in_free_space"] else "OUTSIDE free space"
+        flag = "" if t["reachable"] else f"  [unreachable: {t['reason']}]"
+        dist = "" if t["from_entry_mm"] is None else f"{t['from_entry_mm']:6.1f} mm from entry, "
+        lines.append(f"    {t['name']:24s} {np.round(t['point_mm'], 1).tolist()} mm, "
+                     f"{dist}{crit}, {free}{flag}")
     return "\n".join(lines)

@@ -35,6 +35,8 @@ _COARSE = 4
 _CHUNK = 1_000_000
 
 log = logging.getLogger(__name__)
+#: what a person waiting should hear (the CLI prints its INFO records on stderr)
+progress_log = logging.getLogger("tacter.progress")
 
 
 def cache_dir() -> Path:
@@ -365,6 +367,9 @@ def cached_build(name: str, content_hash: str, lo: np.ndarray, hi: np.ndarray, b
         grid = _load_cached(name, path)
         if grid is not None:
             return grid, True
+        shape = np.ceil((np.asarray(hi) - np.asarray(lo)) / spacing).astype(int) + 1
+        progress_log.info("building the distance grid of %s (%d x %d x %d points; first use of "
+                          "this scene, later runs load it from %s)", name, *shape, folder)
         grid = build()
         # values as a plain .npy beside the .npz (memory-mapped on load: a 100 M-node label
         # map grid reloads in milliseconds, not seconds); the .npz is written last, so its

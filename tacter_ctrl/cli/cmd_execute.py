@@ -25,6 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-tracker", action="store_true",
                    help="run without the EM tracker (same as --tracker none)")
     p.add_argument("--robot", help="robot file (default: the plan's)")
+    p.add_argument("--force", action="store_true",
+                   help="run a plan made for another robot file or scenario (content hashes "
+                   "differ), with a warning")
     p.add_argument("--seed", type=int, default=0, help="simulation seed")
     p.add_argument("--log", help="telemetry log (.mcap)")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -34,21 +37,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     allow_negative_vectors(p)       # negative values and vectors as they are (-5, -0.1,0,0)
 
 
-def run(args) -> int:
+def _plan_robot_scenario(args):
+    """The plan, the robot it runs on and its scenario (or None), checked against the content
+    hashes the plan stores (refused unless ``--force``, then warned)."""
     from pathlib import Path
 
-    from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
-    from hardware.rig_config import rig_config
-    from tacter_ctrl.control.executor import execute_plan, plan_axis_targets
-    from tacter_ctrl.model import TactModel
     from tacter_ctrl.plans import load_plan
+    from tacter_ctrl.plans.identity import check_plan_matches
     from tacter_ctrl.robot_file import load_robot
 
-    if args.no_tracker and args.tracker not in (None, "none"):
-        raise InputError(f"--no-tracker and --tracker {args.tracker}: choose one")
-    # bad specs fail before the plan is read or anything connects
-    _, tracker_spec = check_specs(args.rig, "none" if args.no_tracker else
-                                  (args.tracker or default_tracker_spec(args.rig)))
     plan = load_plan(args.plan)
     if not plan.success or plan.trajectory is None:
         raise InputError(f"{args.plan}: the plan did not succeed ({plan.reason}); nothing to "
@@ -56,6 +53,33 @@ def run(args) -> int:
     robot_path = args.robot or (plan.robot_file if plan.robot_file and
                                 Path(plan.robot_file).exists() else None)
     robot = load_robot(robot_path)
+
+    def warn(w):
+        print(f"warning: {w}", file=sys.stderr)
+
+    # the robot first (cheap), then the scenario the run uses (its meshes load once, here)
+    check_plan_matches(plan, robot_path=robot_path or robot.source, force=args.force, warn=warn)
+    scenario = None
+    if plan.scenario and Path(plan.scenario).is_file():
+        from tacter_ctrl.anatomy import load_scenario
+
+        scenario = load_scenario(plan.scenario)
+        check_plan_matches(plan, scenario=scenario, force=args.force, warn=warn)
+    return plan, robot, scenario
+
+
+def run(args) -> int:
+    from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
+    from hardware.rig_config import rig_config
+    from tacter_ctrl.control.executor import execute_plan, plan_axis_targets
+    from tacter_ctrl.model import TactModel
+
+    if args.no_tracker and args.tracker not in (None, "none"):
+        raise InputError(f"--no-tracker and --tracker {args.tracker}: choose one")
+    # bad specs fail before the plan is read or anything connects
+    _, tracker_spec = check_specs(args.rig, "none" if args.no_tracker else
+                                  (args.tracker or default_tracker_spec(args.rig)))
+    plan, robot, scenario = _plan_robot_scenario(args)
     model = TactModel(robot)
     cfg = rig_config(robot)
     start, _ = plan_axis_targets(plan.trajectory, cfg)
@@ -75,7 +99,7 @@ def run(args) -> int:
             tracker.connect()
         try:
             res = execute_plan(plan, rig, model, tracker=tracker, closed_loop=args.closed_loop,
-                               progress=progress)
+                               scenario=scenario, progress=progress)
         finally:
             if tracker is not None:
                 tracker.close()

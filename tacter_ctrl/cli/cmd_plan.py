@@ -145,7 +145,7 @@ def run(args) -> int:
 def _suggest(args, progress) -> int:
     """``--suggest-opening``: bisect the standard openings, plan through the smallest."""
     from planners.pipeline import plan, summary
-    from planners.plan_file import save_plan
+    from tacter_ctrl.plans import save_plan
     from planners.problem import build_problem
     from planners.surgery import suggest_opening
 

@@ -11,11 +11,14 @@ def register(subparsers) -> None:
                               description="Anatomy scenarios (YAML + meshes / label maps).")
     sub = p.add_subparsers(dest="scenario_command", metavar="ACTION")
     c = sub.add_parser("check", help="validate a scenario and print a summary")
-    c.add_argument("file", help="scenario YAML, or the name of a shipped scenario")
+    c.add_argument("file", help="scenario YAML, a folder with scenario.yaml, or the name of a "
+                   "shipped scenario")
     c.add_argument("--grids", action="store_true",
                    help="also build (or load) the distance grids and report build times")
+    c.add_argument("--json", action="store_true", help="print the summary as JSON (mm)")
     s = sub.add_parser("show", help="write PNG slice views and a 3D view (GLB + HTML)")
-    s.add_argument("file", help="scenario YAML, or the name of a shipped scenario")
+    s.add_argument("file", help="scenario YAML, a folder with scenario.yaml, or the name of a "
+                   "shipped scenario")
     s.add_argument("-o", "--output", required=True, help="output folder")
     g = sub.add_parser("generate", help="generate parametric nasal phantoms")
     g.add_argument("variant", nargs="*", help="typical, narrow, deviated (default: all)")
@@ -34,13 +37,11 @@ def register(subparsers) -> None:
 
 
 def _resolve(file: str):
-    from pathlib import Path
+    """The scenario file: the workflow's one rule (a file, a folder with scenario.yaml, or a
+    shipped scenario's name), as ``tacter plan`` and feasibility read it."""
+    from tacter_ctrl.workflow import scenario_path
 
-    from tacter_ctrl.anatomy import list_shipped_scenarios, shipped_scenario
-
-    if not Path(file).exists() and file in list_shipped_scenarios():
-        return shipped_scenario(file)
-    return Path(file)
+    return scenario_path(file)
 
 
 def _generate(args: argparse.Namespace, variants: list[str]) -> int:
@@ -91,22 +92,7 @@ def run(args: argparse.Namespace) -> int:
 
     scenario = load_scenario(_resolve(args.file))
     if action == "check":
-        from tacter_ctrl.anatomy.report import summary
-
-        print(summary(scenario))
-        if args.grids:
-            from tacter_ctrl.anatomy.clearance import ClearanceField
-
-            field = ClearanceField.build(scenario)
-            print("  distance grids (0.25 mm, band 5 mm):")
-            for name, g in field.grids.items():
-                if g is None:
-                    print(f"    {name:22s} none (outside the clearance region)")
-                    continue
-                src = "cache" if field.cache_hits.get(name) else "built"
-                print(f"    {name:22s} {g.shape} {src} in {field.build_seconds[name]:.2f} s")
-        print("OK")
-        return 0
+        return _check(scenario, args)
     if action == "show":
         from tacter_ctrl.anatomy.views import write_views
 
@@ -114,3 +100,39 @@ def run(args: argparse.Namespace) -> int:
             print(path)
         return 0
     return 1
+
+
+def _check(scenario, args) -> int:
+    import json
+    import sys
+
+    from tacter_ctrl.anatomy.report import summary, summary_data
+
+    if not args.json:
+        print(summary(scenario))
+    grids = {}
+    if args.grids:
+        from tacter_ctrl.anatomy.clearance import ClearanceField
+
+        field = ClearanceField.build(scenario)
+        if not args.json:
+            print("  distance grids (0.25 mm, band 5 mm):")
+        for name, g in field.grids.items():
+            src = "cache" if field.cache_hits.get(name) else "built"
+            grids[name] = None if g is None else {"shape": list(g.shape), "source": src,
+                                                  "seconds": field.build_seconds[name]}
+            if args.json:
+                continue
+            if g is None:
+                print(f"    {name:22s} none (outside the clearance region)")
+            else:
+                print(f"    {name:22s} {g.shape} {src} in {field.build_seconds[name]:.2f} s")
+    if args.json:
+        d = summary_data(scenario)
+        if args.grids:
+            d["grids"] = grids
+        print(json.dumps({**d, "ok": True}, indent=2))
+    else:
+        print("OK")
+    sys.stdout.flush()
+    return 0

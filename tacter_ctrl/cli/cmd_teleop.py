@@ -1,8 +1,11 @@
 """``tacter teleop --scenario FILE [--rig sim] [--input keyboard|script:FILE] [--frame base|camera]
 [--igtl HOST:PORT]``: drive the tip by hand, closed loop, with the anatomy's virtual fixtures.
 
-Keyboard (terminal UI, curses): a/d -x/+x, s/w -y/+y, f/r -z/+z (advance), +/- speed, c base /
-camera frame, space hold, q quit. Releasing the keys holds the tip after 0.3 s. With
+Keyboard (terminal UI, curses; ``tacter_ctrl.control.teleop.KEYS_HELP``): arrows x/y,
+PgUp/PgDn z (advance/back), or a/d w/s r/f; +/- speed; c base/camera frame; space hold; q quit.
+Releasing the keys holds the tip after 0.3 s. The keyboard UI needs a terminal (refused with
+a one-line error otherwise). ``--duration`` stops the session that many seconds of rig time
+after the estimator's settle, to the control tick. With
 ``--input script:FILE`` (JSON list of ``{"t0_s", "t1_s", "velocity_mm_s", "frame"}``) the
 session runs headless unless ``--ui`` is given, printing a status line twice a second.
 ``--igtl`` streams the tip (TRANSFORM) and shape (POINT list) to a 3D Slicer OpenIGTLink
@@ -60,6 +63,8 @@ def _parse_igtl(s: str):
 
 def status_lines(st, width: int = 100) -> list[str]:
     """Text of the terminal UI for a :class:`TeleopStatus` (mm, N)."""
+    from tacter_ctrl.control.teleop import KEYS_HELP
+
     if st is None:
         return ["starting..."]
     mm = lambda v: " ".join(f"{x * 1e3:8.2f}" for x in v)   # noqa: E731
@@ -83,7 +88,9 @@ def status_lines(st, width: int = 100) -> list[str]:
     if st.target is not None:
         lines.append(f"target     mm {mm(st.target)}")
     lines.append("faults: " + ("; ".join(st.faults) if st.faults else "none"))
-    lines.append("keys: a/d x  s/w y  f/r z  +/- speed  c frame  space hold  q quit")
+    if st.igtl is not None:
+        lines.append(f"3D Slicer (OpenIGTLink): {st.igtl}")
+    lines.append(f"keys: {KEYS_HELP}")
     return [ln[:width - 1] for ln in lines]
 
 
@@ -100,6 +107,13 @@ def run(args) -> int:
     from tacter_ctrl.robot_file import load_robot
 
     rig_spec, tracker_spec = check_specs(args.rig, args.tracker or default_tracker_spec(args.rig))
+    keyboard = args.input == "keyboard"
+    if (keyboard or args.ui) and not _have_terminal():
+        raise InputError(f"{'--input keyboard' if keyboard else '--ui'}: the terminal UI needs a "
+                         "terminal (stdin and stdout are not one); run it in a terminal, or "
+                         "use --input script:FILE without --ui for a headless session")
+    if args.duration is not None and not args.duration > 0:
+        raise InputError(f"--duration: must be > 0 s, got {args.duration:g}")
     if tracker_spec.kind == "none":
         raise InputError("teleop closes the loop on the tracked tip: --tracker none cannot run "
                          "it; use sim (simulated rig), ndi[:PORT] or igtl:HOST:PORT")
@@ -117,7 +131,6 @@ def run(args) -> int:
         start["inner_translation"] = args.translation * 1e-3
     if "base_insertion" in start:
         start["base_insertion"] = args.insertion * 1e-3
-    keyboard = args.input == "keyboard"
     if not keyboard and not args.input.startswith("script:"):
         raise InputError(f"--input {args.input!r}: 'keyboard' or 'script:FILE'")
     keys: list[str] = []
@@ -142,7 +155,11 @@ def run(args) -> int:
             if keyboard or args.ui:
                 import curses
 
-                curses.wrapper(_ui, session, keys if keyboard else None, args.duration)
+                try:
+                    curses.wrapper(_ui, session, keys if keyboard else None, args.duration)
+                except curses.error as exc:
+                    raise InputError(f"the terminal UI could not start ({exc}); check TERM, or "
+                                     "use --input script:FILE for a headless session") from None
             else:
                 _headless(session, args.duration)
         finally:
@@ -150,8 +167,11 @@ def run(args) -> int:
                 bridge.close()
     st = session.status
     if st is not None:
-        print(f"teleop ended at t {st.t:.2f} s: tip {np.round(st.tip * 1e3, 2).tolist()} mm, "
-              f"faults {len(session.faults)}")
+        ran = "" if session.started_at is None else (
+            f" after {st.t - session.started_at:.3f} s of teleoperation"
+            + ("" if args.duration is None else f" (--duration {args.duration:g})"))
+        print(f"teleop ended at t {st.t:.2f} s{ran}: tip {np.round(st.tip * 1e3, 2).tolist()} "
+              f"mm, faults {len(session.faults)}")
     return 1 if any("fault" in f for f in session.faults) else 0
 
 
@@ -163,14 +183,35 @@ def _headless(session, duration) -> None:
         if st.t >= nxt[0]:
             nxt[0] = st.t + 0.5
             c, k = st.clearance, st.critical
+            link = "" if st.igtl is None else f" | Slicer {st.igtl}"
             print(f"t {st.t:6.2f} s tip {np.round(st.tip * 1e3, 2).tolist()} mm "
                   f"err {st.error * 1e3:.2f} mm slack "
                   f"{c * 1e3 if math.isfinite(c) else float('nan'):.2f} mm critical "
                   f"{'> ' if 'band' in st.critical_structure else ''}"
                   f"{k * 1e3 if math.isfinite(k) else float('nan'):.2f} mm "
-                  f"{'HOLD' if st.holding else 'move'} {st.reason}", flush=True)
+                  f"{'HOLD' if st.holding else 'move'} {st.reason}{link}", flush=True)
 
     session.run(duration=duration, on_tick=show)
+
+
+def _have_terminal() -> bool:
+    import sys
+
+    return sys.stdin.isatty() and sys.stdout.isatty()
+
+
+def _key_name(curses, ch: int) -> str:
+    """A key as :data:`~tacter_ctrl.control.teleop.KEYMAP` names it: the character, or the
+    curses name of a special key (``KEY_LEFT``, ``KEY_PPAGE``, ...)."""
+    if 0 <= ch < 256:
+        return chr(ch)
+    for name in ("KEY_LEFT", "KEY_RIGHT", "KEY_UP", "KEY_DOWN", "KEY_PPAGE", "KEY_NPAGE"):
+        if ch == getattr(curses, name, None):
+            return name
+    try:
+        return curses.keyname(ch).decode()
+    except (ValueError, curses.error):
+        return ""
 
 
 def _ui(stdscr, session, keys, duration) -> None:
@@ -188,12 +229,12 @@ def _ui(stdscr, session, keys, duration) -> None:
             ch = stdscr.getch()
             if ch == -1:
                 break
-            if keys is not None and 0 <= ch < 256:
-                keys.append(chr(ch))
+            if keys is not None:
+                keys.append(_key_name(curses, ch))
         if not session.tick():
             break
         sim = session.rig.now() - sim0
-        if duration is not None and sim >= duration:
+        if duration is not None and sim >= duration - 1e-9:
             break
         lag = sim - (time.perf_counter() - wall0)       # pace the simulation to wall time
         if lag > 0:

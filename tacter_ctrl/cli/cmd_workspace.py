@@ -18,6 +18,8 @@ def register(subparsers) -> None:
     p.add_argument("--samples", type=int, default=20000,
                    help="configurations per set (default 20000)")
     p.add_argument("--seed", type=int, default=0, help="sampling seed (default 0)")
+    p.add_argument("--json", action="store_true",
+                   help="print the files and the sampled reach (points, extent in mm) as JSON")
     p.set_defaults(func=run)
 
 
@@ -31,6 +33,33 @@ def run(args: argparse.Namespace) -> int:
     if args.samples < 1:
         raise InputError(f"--samples: must be >= 1, got {args.samples}")
     model = TactModel(load_robot(args.robot), use_codegen=False)
-    for path in write_workspace(model, args.output, n=args.samples, seed=args.seed):
-        print(path)
+    paths = write_workspace(model, args.output, n=args.samples, seed=args.seed)
+    if args.json:
+        import json
+
+        print(json.dumps(_reach(model, args, paths), indent=2))
+    else:
+        for path in paths:
+            print(path)
     return 0
+
+
+def _reach(model, args, paths) -> dict:
+    """The JSON of ``--json``: files, and per sample set its point count and extent (mm) read
+    back from the CSV just written."""
+    import csv
+
+    import numpy as np
+
+    with open(paths[0], newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    sets: dict = {}
+    for name in dict.fromkeys(r["set"] for r in rows):
+        p = np.array([[float(r[k]) for k in ("x_mm", "y_mm", "z_mm")] for r in rows
+                      if r["set"] == name])
+        sets[name] = {"points": len(p), "min_mm": np.round(p.min(0), 3).tolist(),
+                      "max_mm": np.round(p.max(0), 3).tolist()}
+    return {"robot": model.robot.name, "robot_file": str(model.robot.source),
+            "samples": args.samples, "seed": args.seed,
+            "files": {"points_csv": str(paths[0]), "plane_png": str(paths[1]),
+                      "3d_png": str(paths[2])}, "sets": sets}

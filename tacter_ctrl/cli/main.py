@@ -85,6 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 1
+    _progress_to_stderr(args.command)
     try:
         with ExitStack() as stack:
             stack.enter_context(rig_checks(_check_rig_block))
@@ -100,6 +101,20 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"tacter {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _progress_to_stderr(command: str) -> None:
+    """Print the ``tacter.progress`` logger's INFO records (e.g. the first build of a
+    distance grid, which takes tens of seconds) on stderr as ``tacter CMD: message``."""
+    import logging
+
+    lg = logging.getLogger("tacter.progress")
+    if not lg.handlers:
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter(f"tacter {command}: %(message)s"))
+        lg.addHandler(h)
+    lg.setLevel(logging.INFO)
+    lg.propagate = False
 
 
 class _environ:

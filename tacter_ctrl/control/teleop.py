@@ -129,14 +129,21 @@ class ScriptedInput:
         return None
 
 
-#: key -> unit direction (x, y, z) of the command frame
-KEYMAP = {"d": (1, 0, 0), "a": (-1, 0, 0), "w": (0, 1, 0), "s": (0, -1, 0),
+#: key -> unit direction (x, y, z) of the command frame; the arrows and PgUp/PgDn by their
+#: curses names (``curses.keyname``), the letters for terminals without them
+KEYMAP = {"KEY_RIGHT": (1, 0, 0), "KEY_LEFT": (-1, 0, 0), "KEY_UP": (0, 1, 0),
+          "KEY_DOWN": (0, -1, 0), "KEY_PPAGE": (0, 0, 1), "KEY_NPAGE": (0, 0, -1),
+          "d": (1, 0, 0), "a": (-1, 0, 0), "w": (0, 1, 0), "s": (0, -1, 0),
           "r": (0, 0, 1), "f": (0, 0, -1)}
+#: the keys, as the UI shows them and the README lists them (one text: a test compares them)
+KEYS_HELP = ("arrows x/y, PgUp/PgDn z (advance/back), or a/d w/s r/f; +/- speed; c base/camera "
+             "frame; space hold; q quit")
 
 
 class KeyboardInput:
-    """Keys to tip velocity: a/d -x/+x, s/w -y/+y, f/r -z/+z (advance), ``+``/``-`` speed,
-    ``c`` toggles base/camera frame, space holds at once, ``q`` quits.
+    """Keys to tip velocity (:data:`KEYMAP`, :data:`KEYS_HELP`): left/right arrows (or a/d)
+    -x/+x, down/up (s/w) -y/+y, PgDn/PgUp (f/r) -z/+z (advance), ``+``/``-`` speed, ``c``
+    toggles base/camera frame, space holds at once, ``q`` quits.
 
     ``read_keys`` : callable() -> list of str, the keys pressed since the last call (the
     curses UI passes its non-blocking ``getch`` reader). A held key auto-repeats (about 30 Hz
@@ -218,7 +225,9 @@ class TeleopStatus:
     name says "farther than the field's band" where the slack is only a lower bound);
     positions, tensions : (n_axes,), (n_sensors,); holding : input timed out; frame : str;
     reason : controller limit ("ok", "clearance", "speed", "tension", "singular");
-    scale : controller step scale; faults : tuple of str; target : (3,) m or None."""
+    scale : controller step scale; faults : tuple of str; target : (3,) m or None;
+    igtl : the OpenIGTLink link to 3D Slicer, ``"connected to HOST:PORT"`` or ``"NOT
+    connected to HOST:PORT (retrying)"``, None without one."""
 
     t: float
     tip: np.ndarray
@@ -236,6 +245,7 @@ class TeleopStatus:
     target: np.ndarray | None = None
     critical: float = math.inf
     critical_structure: str = ""
+    igtl: str | None = None
 
 
 class TeleopPolicy:
@@ -320,6 +330,7 @@ class TeleopSession:
         self._next_bridge = -math.inf
         self._ik = None
         self._ff = None
+        self.started_at: float | None = None
         self.policy = TeleopPolicy(self)
 
     # -- setup -------------------------------------------------------------------------------
@@ -334,6 +345,8 @@ class TeleopSession:
         while self.rig.now() - t0 < settle:
             self._step(np.zeros(3))
         self.p_des = self.loop.estimated_tip().copy()
+        #: rig time, s, at which the session took input (after the settle)
+        self.started_at = self.rig.now()
 
     @property
     def setpoint(self) -> np.ndarray:
@@ -478,7 +491,14 @@ class TeleopSession:
             holding=holding, frame=self.frame, reason=st.reason if st else "ok",
             scale=st.scale if st else 1.0, faults=tuple(self.faults[-5:]),
             target=None if self.target is None else self.target.copy(),
-            critical=crit, critical_structure=crit_name)
+            critical=crit, critical_structure=crit_name, igtl=self._igtl_state())
+
+    def _igtl_state(self) -> str | None:
+        b = self.bridge
+        if b is None:
+            return None
+        where = f"{getattr(b, 'host', '?')}:{getattr(b, 'port', '?')}"
+        return f"connected to {where}" if b.connected else f"NOT connected to {where} (retrying)"
 
     def _critical(self) -> tuple[float, str]:
         """(margin slack m, name) to the nearest critical structure, every
@@ -495,11 +515,12 @@ class TeleopSession:
         return self._crit
 
     def run(self, duration: float | None = None, on_tick=None) -> TeleopStatus | None:
-        """Tick until quit, a fault or ``duration`` s of rig time; ``on_tick(status)``."""
+        """Tick until quit, a fault or ``duration`` s of rig time (to the tick: the last tick
+        ends within one control period of it); ``on_tick(status)``."""
         t0 = self.rig.now()
         while self.tick():
             if on_tick is not None:
                 on_tick(self.status)
-            if duration is not None and self.rig.now() - t0 >= duration:
+            if duration is not None and self.rig.now() - t0 >= duration - 1e-9:
                 break
         return self.status

@@ -9,6 +9,7 @@ File layout (schema 1)::
 
     {"schema": "tacter.plan", "schema_version": 1,
      "scenario": "...", "robot_file": "...", "target": {"name": ..., "point_mm": [x, y, z]},
+     "robot_file_sha256": "...", "scenario_sha256": "...",   (optional: absent in older files)
      "planner": "RRTConnect", "seed": 1, "success": true, "reason": null,
      "stats": {"planning_time_s": ..., "path_length_tip_mm": ..., ...},
      "trajectory": {"n_samples": n, "q_names": [...], "tendon_names": [...],
@@ -64,7 +65,8 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
         "scenario": plan.scenario, "robot_file": plan.robot_file,
         "target": {"name": plan.target_name, "point_mm": _mm(plan.target_point)},
         "planner": plan.planner, "seed": int(plan.seed), "success": bool(plan.success),
-        "reason": plan.reason, "stats": stats, "trajectory": None}
+        "reason": plan.reason, "robot_file_sha256": plan.robot_sha256,
+        "scenario_sha256": plan.scenario_sha256, "stats": stats, "trajectory": None}
     tr = plan.trajectory
     if tr is not None:
         d: dict[str, Any] = {"n_samples": tr.n, "q_names": list(tr.q_names),
@@ -92,6 +94,15 @@ def _num_out(v: float):
 
 def _num_in(v) -> float:
     return math.nan if v is None else float(v)
+
+
+def _hash_in(doc: dict, key: str, source: str) -> str | None:
+    v = doc.get(key)
+    if v is None:
+        return None
+    if not (isinstance(v, str) and len(v) == 64 and all(c in "0123456789abcdef" for c in v)):
+        raise PlanFileError(source, f"{key}: expected a SHA-256 hex digest or null, got {v!r}")
+    return v
 
 
 def plan_from_dict(doc: dict[str, Any], source: str = "<dict>") -> Plan:
@@ -148,7 +159,9 @@ def plan_from_dict(doc: dict[str, Any], source: str = "<dict>") -> Plan:
                     target_point=np.asarray(tgt["point_mm"], float) * 1e-3,
                     robot_file=str(doc["robot_file"]), planner=str(doc["planner"]),
                     seed=int(doc["seed"]), success=bool(doc["success"]), stats=stats,
-                    trajectory=tr, reason=doc.get("reason"))
+                    trajectory=tr, reason=doc.get("reason"),
+                    robot_sha256=_hash_in(doc, "robot_file_sha256", source),
+                    scenario_sha256=_hash_in(doc, "scenario_sha256", source))
     except PlanFileError as exc:
         if exc.source == "<trajectory>" or exc.source == "<plan>":
             raise PlanFileError(source, exc.problem) from None

@@ -35,6 +35,7 @@ Q_NAMES = ("base_insertion", "base_roll", "outer_tension", "signed_inner_tension
 #: Rig axes every plan carries counts for (beyond the robot file's ``rig.axes``).
 BASE_AXES = ("base_insertion", "base_roll")
 
+
 def _ro(a, dtype=float) -> np.ndarray:
     arr = np.array(a, dtype=dtype)
     arr.setflags(write=False)
@@ -161,6 +162,9 @@ class Plan:
     trajectory : Trajectory or None — None when ``success`` is False.
     reason : str or None — why planning failed (or a note).
     schema_version : int
+    robot_sha256, scenario_sha256 : str or None — content hashes of the robot file and the
+        scenario the plan was made for (:mod:`tacter_ctrl.plans.identity`); None in plan
+        files written before they existed.
     """
 
     scenario: str
@@ -174,6 +178,8 @@ class Plan:
     trajectory: Trajectory | None = None
     reason: str | None = None
     schema_version: int = PLAN_SCHEMA_VERSION
+    robot_sha256: str | None = None
+    scenario_sha256: str | None = None
 
     def __post_init__(self):
         p = np.asarray(self.target_point, float)

@@ -64,6 +64,9 @@ def scenario_path(scenario: str | Path | None = None) -> Path:
         return shipped_scenario(DEFAULT_SCENARIO)
     p = Path(scenario)
     if p.is_dir():
+        if not (p / "scenario.yaml").is_file():
+            raise InputError(f"scenario {str(scenario)!r}: the folder has no scenario.yaml; "
+                             "give the scenario file itself or its folder")
         p = p / "scenario.yaml"
     if p.is_file():
         return p
