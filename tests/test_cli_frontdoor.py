@@ -124,16 +124,30 @@ def test_execute_refuses_a_plan_for_another_robot_or_scenario(model, tmp_path, f
     assert "sha256 000000000000" in r.stderr and "--force" in r.stderr
 
 
-def test_execute_force_runs_it_with_a_warning_and_old_plans_still_run(model, tmp_path):
+def test_execute_force_runs_it_with_a_warning(model, tmp_path):
     plan = _tiny_plan(model, tmp_path / "plan.json", robot_sha256="0" * 64)
     r = tacter("execute", str(plan), "--open-loop", "--no-tracker", "--force", "--json")
     assert r.returncode == 0, r.stderr
     assert "warning: the plan was made for another robot file" in r.stderr
     assert "running it anyway (--force)" in r.stderr and json.loads(r.stdout)["completed"]
-    # a plan file from before the hashes (no keys at all) loads and runs, with a note
-    doc = json.loads(plan.read_text())
-    del doc["robot_file_sha256"], doc["scenario_sha256"]
-    plan.write_text(json.dumps(doc))
-    r = tacter("execute", str(plan), "--open-loop", "--no-tracker")
-    assert r.returncode == 0, r.stderr
-    assert "the plan stores no robot file hash (written by an older tacter)" in r.stderr
+
+
+def test_a_plan_file_from_before_the_hashes_loads_and_is_not_refused(model, tmp_path):
+    from tacter_ctrl.plans import load_plan
+    from tacter_ctrl.plans.identity import check_plan_matches
+
+    path = _tiny_plan(model, tmp_path / "plan.json")
+    doc = json.loads(path.read_text())
+    assert doc["robot_file_sha256"] == load_plan(path).robot_sha256 is not None
+    del doc["robot_file_sha256"], doc["scenario_sha256"]     # as older tacter wrote it
+    path.write_text(json.dumps(doc))
+    old = load_plan(path)
+    assert old.robot_sha256 is None and old.scenario_sha256 is None
+    said = []
+    check_plan_matches(old, robot_path=model.robot.source, warn=said.append)
+    assert said == [f"the plan stores no robot file hash (written by an older tacter): not "
+                    f"checked against {model.robot.source}"]
+    doc["robot_file_sha256"] = "not-a-hash"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(Exception, match="robot_file_sha256: expected a SHA-256 hex digest"):
+        load_plan(path)
