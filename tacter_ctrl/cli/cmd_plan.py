@@ -145,9 +145,9 @@ def run(args) -> int:
 def _suggest(args, progress) -> int:
     """``--suggest-opening``: bisect the standard openings, plan through the smallest."""
     from planners.pipeline import plan, summary
-    from tacter_ctrl.plans import save_plan
     from planners.problem import build_problem
     from planners.surgery import suggest_opening
+    from tacter_ctrl.plans import save_plan
 
     if not args.tolerance > 0:
         raise InputError(f"--tolerance must be > 0 mm, got {args.tolerance}")
