@@ -102,33 +102,78 @@ def moment_scale(c: StackConstants, max_tensions: np.ndarray) -> float:
     return max(tendon, bending)
 
 
-def build_functions(c: StackConstants, topo: Topology, m_scale: float,
-                    use_codegen: bool = True) -> ShootingFunctions:
-    """Build (and compile, when a C compiler is available) the functions of ``topo``."""
-    n_t = len(c.tendon_tube)
-    n_tubes = len(c.kbt)
-    n_q = n_t + 2 * n_tubes + 11
+def _inputs(n_t: int, n_tubes: int) -> tuple:
+    """The packed model inputs q (symbol) and its parts: (q, tensions, translations,
+    rotations, base, R_z(base roll), tip force, tip moment and gravity in the rolled base
+    frame)."""
     sl = unpack_slices(n_t, n_tubes)
-    x = ca.MX.sym("x", 3)
-    q = ca.MX.sym("q", n_q)
-    lam = q[sl["tensions"]]
-    trans = q[sl["translations"]]
-    rots = q[sl["rotations"]]
+    q = ca.MX.sym("q", n_t + 2 * n_tubes + 11)
     base = q[sl["base"]]
     rpsi = ca_rot_z(base[1])
-    force_m = ca.mtimes(rpsi.T, q[sl["tip_force"]])
-    tipm_m = ca.mtimes(rpsi.T, q[sl["tip_moment"]])
-    grav_m = ca.mtimes(rpsi.T, q[sl["gravity"]])
-    regions, tendon_r = ca_region_values(c, topo, trans, rots)
-    rmat = ca.horzcat(*tendon_r) if n_t else ca.DM.zeros(3, 1)
-    step = build_step(n_t)
-    wrench = build_node_wrench(n_t)
-    # Weight distal to each region's end, kg (per unit reference length densities).
+    return (q, q[sl["tensions"]], q[sl["translations"]], q[sl["rotations"]], base, rpsi,
+            ca.mtimes(rpsi.T, q[sl["tip_force"]]), ca.mtimes(rpsi.T, q[sl["tip_moment"]]),
+            ca.mtimes(rpsi.T, q[sl["gravity"]]))
+
+
+def _distal_weights(regions) -> list:
+    """Weight distal to each region's end, kg (per unit reference length densities)."""
     distal = [0] * len(regions)
     acc = 0
     for i in range(len(regions) - 1, -1, -1):
         distal[i] = acc
         acc = acc + regions[i]["density"] * (regions[i]["end"] - regions[i]["start"])
+    return distal
+
+
+def _assemble(prefix: str, c: StackConstants, regions, x, q, resid, tip_state, trans, lam,
+              traj, node_wrenches, use_codegen: bool) -> ShootingFunctions:
+    """The five functions of a shooting formulation (``{prefix}_newton`` ... ``_nodes``) from
+    its residual and the state at the tip; ``tip_state`` is (base, R_z(roll), p, R, tendon
+    path lengths) in the rolled base frame, ``node_wrenches`` (n, m) at every node."""
+    base, rpsi, p, rot, ell = tip_state
+    nodes_n, nodes_m = node_wrenches
+    n_t = len(c.tendon_tube)
+    s_nodes = []
+    for i, reg in enumerate(regions):
+        length = reg["end"] - reg["start"]
+        first = 0 if i == 0 else 1
+        for k in range(first, reg["steps"] + 1):
+            s_nodes.append(reg["start"] + length * (k / reg["steps"]))
+    p_tip = ca.vertcat(0, 0, base[0]) + ca.mtimes(rpsi, p)
+    r_tip = ca.mtimes(rpsi, rot)
+    strokes = ca_strokes(c, trans, lam, ell, len(c.kbt))
+    strokes = ca.vertcat(*strokes) if n_t else ca.MX.zeros(0)
+    y = ca.vertcat(p_tip, ca.reshape(r_tip, 9, 1), strokes)
+    funcs = {
+        "newton": ca.Function(f"{prefix}_newton", [x, q], [resid, ca.jacobian(resid, x), p_tip,
+                                                           r_tip, strokes, ell]),
+        "residual": ca.Function(f"{prefix}_residual", [x, q], [resid]),
+        "tip": ca.Function(f"{prefix}_tip", [x, q], [p_tip, r_tip, strokes, ell]),
+        "jac": ca.Function(f"{prefix}_jac", [x, q], [
+            ca.jacobian(resid, x), ca.jacobian(resid, q), ca.jacobian(y, x),
+            ca.jacobian(y, q)]),
+        "nodes": ca.Function(f"{prefix}_nodes", [x, q], [
+            traj[0:3, :], traj[3:12, :], nodes_n, nodes_m, ca.horzcat(*s_nodes)]),
+    }
+    sym = {"x": x, "q": q, "resid": resid, "p_tip": p_tip, "r_tip": r_tip, "strokes": strokes}
+    out = ShootingFunctions(funcs["newton"], funcs["residual"], funcs["tip"], funcs["jac"],
+                            funcs["nodes"], sym, codegen.start(funcs) if use_codegen else None)
+    out.upgrade()
+    return out
+
+
+def build_functions(c: StackConstants, topo: Topology, m_scale: float,
+                    use_codegen: bool = True) -> ShootingFunctions:
+    """Build (and compile, when a C compiler is available) the functions of ``topo``."""
+    n_t = len(c.tendon_tube)
+    n_tubes = len(c.kbt)
+    x = ca.MX.sym("x", 3)
+    q, lam, trans, rots, base, rpsi, force_m, tipm_m, grav_m = _inputs(n_t, n_tubes)
+    regions, tendon_r = ca_region_values(c, topo, trans, rots)
+    rmat = ca.horzcat(*tendon_r) if n_t else ca.DM.zeros(3, 1)
+    step = build_step(n_t)
+    wrench = build_node_wrench(n_t)
+    distal = _distal_weights(regions)
     start_fn = build_region_start(n_t)
     X = ca.vertcat(ca.MX.zeros(3), ca.reshape(ca.MX.eye(3), 9, 1), x * m_scale,
                    ca.MX.zeros(n_t), ca.MX.zeros(6))
@@ -174,33 +219,9 @@ def build_functions(c: StackConstants, topo: Topology, m_scale: float,
     node_fn = ca.Function("node_wrench_x", [xs, fs, kb, ke, ls, rs], [n_k, m_k]).map(n_nodes)
     nodes_n, nodes_m = node_fn(traj, ca.horzcat(*forces), ca.horzcat(*kbts),
                                ca.horzcat(*kses), ca.horzcat(*lams), rmat)
-    s_nodes = []
-    for i, reg in enumerate(regions):
-        length = reg["end"] - reg["start"]
-        first = 0 if i == 0 else 1
-        for k in range(first, reg["steps"] + 1):
-            s_nodes.append(reg["start"] + length * (k / reg["steps"]))
     resid = (mom - tipm_m) / m_scale
-    p_tip = ca.vertcat(0, 0, base[0]) + ca.mtimes(rpsi, p)
-    r_tip = ca.mtimes(rpsi, rot)
-    strokes = ca_strokes(c, trans, lam, ell, n_tubes)
-    strokes = ca.vertcat(*strokes) if n_t else ca.MX.zeros(0)
-    y = ca.vertcat(p_tip, ca.reshape(r_tip, 9, 1), strokes)
-    funcs = {
-        "newton": ca.Function("tact_newton", [x, q], [resid, ca.jacobian(resid, x), p_tip,
-                                                      r_tip, strokes, ell]),
-        "residual": ca.Function("tact_residual", [x, q], [resid]),
-        "tip": ca.Function("tact_tip", [x, q], [p_tip, r_tip, strokes, ell]),
-        "jac": ca.Function("tact_jac", [x, q], [ca.jacobian(resid, x), ca.jacobian(resid, q),
-                                                ca.jacobian(y, x), ca.jacobian(y, q)]),
-        "nodes": ca.Function("tact_nodes", [x, q], [
-            traj[0:3, :], traj[3:12, :], nodes_n, nodes_m, ca.horzcat(*s_nodes)]),
-    }
-    sym = {"x": x, "q": q, "resid": resid, "p_tip": p_tip, "r_tip": r_tip, "strokes": strokes}
-    out = ShootingFunctions(funcs["newton"], funcs["residual"], funcs["tip"], funcs["jac"],
-                            funcs["nodes"], sym, codegen.start(funcs) if use_codegen else None)
-    out.upgrade()
-    return out
+    return _assemble("tact", c, regions, x, q, resid, (base, rpsi, p, rot, ell), trans, lam,
+                     traj, (nodes_n, nodes_m), use_codegen)
 
 
 @dataclass(frozen=True)
@@ -256,19 +277,8 @@ def build_twist_functions(c: StackConstants, topo: Topology, m_scale: float,
 
     n_t = len(c.tendon_tube)
     n_tubes = len(c.kbt)
-    n_x = 3 + n_tubes - 1
-    n_q = n_t + 2 * n_tubes + 11
-    sl = unpack_slices(n_t, n_tubes)
-    x = ca.MX.sym("x", n_x)
-    q = ca.MX.sym("q", n_q)
-    lam = q[sl["tensions"]]
-    trans = q[sl["translations"]]
-    alpha = q[sl["rotations"]]
-    base = q[sl["base"]]
-    rpsi = ca_rot_z(base[1])
-    force_m = ca.mtimes(rpsi.T, q[sl["tip_force"]])
-    tipm_m = ca.mtimes(rpsi.T, q[sl["tip_moment"]])
-    grav_m = ca.mtimes(rpsi.T, q[sl["gravity"]])
+    x = ca.MX.sym("x", 3 + n_tubes - 1)
+    q, lam, trans, alpha, base, rpsi, force_m, tipm_m, grav_m = _inputs(n_t, n_tubes)
     regions, _ = ca_region_values(c, topo, trans, alpha)
     tendon_tube = tuple(int(k) for k in c.tendon_tube)
     kdiag = ca.DM(np.array([np.diag(k) for k in c.kbt]).T)
@@ -276,11 +286,7 @@ def build_twist_functions(c: StackConstants, topo: Topology, m_scale: float,
     step = tw.build_twist_step(n_t, n_tubes, tendon_tube)
     start_fn = tw.build_twist_start(n_t, n_tubes, tendon_tube)
     wrench = tw.build_twist_wrench(n_t, n_tubes, tendon_tube)
-    distal = [0] * len(regions)
-    acc = 0
-    for i in range(len(regions) - 1, -1, -1):
-        distal[i] = acc
-        acc = acc + regions[i]["density"] * (regions[i]["end"] - regions[i]["start"])
+    distal = _distal_weights(regions)
     tau0 = ca.vertcat(x[3:] * m_scale, 0) if n_tubes > 1 else ca.MX.zeros(1)
     X = ca.vertcat(ca.MX.zeros(3), ca.reshape(ca.MX.eye(3), 9, 1), x[:3] * m_scale,
                    ca.MX.zeros(n_t), ca.DM([0, 0, 1]), ca.MX.zeros(2 + n_tubes),
@@ -334,31 +340,7 @@ def build_twist_functions(c: StackConstants, topo: Topology, m_scale: float,
         n_list.append(nn)
         m_list.append(mm)
     nodes_n, nodes_m = ca.horzcat(*n_list), ca.horzcat(*m_list)
-    s_nodes = []
-    for i, reg in enumerate(regions):
-        length = reg["end"] - reg["start"]
-        first = 0 if i == 0 else 1
-        for k in range(first, reg["steps"] + 1):
-            s_nodes.append(reg["start"] + length * (k / reg["steps"]))
     resid = ca.vertcat((mom - tipm_m) / m_scale,
                        *[tau_end[k] / m_scale for k in range(n_tubes - 1)])
-    p_tip = ca.vertcat(0, 0, base[0]) + ca.mtimes(rpsi, p)
-    r_tip = ca.mtimes(rpsi, rot)
-    strokes = ca_strokes(c, trans, lam, ell, n_tubes)
-    strokes = ca.vertcat(*strokes) if n_t else ca.MX.zeros(0)
-    y = ca.vertcat(p_tip, ca.reshape(r_tip, 9, 1), strokes)
-    funcs = {
-        "newton": ca.Function("twist_newton", [x, q], [resid, ca.jacobian(resid, x), p_tip,
-                                                       r_tip, strokes, ell]),
-        "residual": ca.Function("twist_residual", [x, q], [resid]),
-        "tip": ca.Function("twist_tip", [x, q], [p_tip, r_tip, strokes, ell]),
-        "jac": ca.Function("twist_jac", [x, q], [ca.jacobian(resid, x), ca.jacobian(resid, q),
-                                                 ca.jacobian(y, x), ca.jacobian(y, q)]),
-        "nodes": ca.Function("twist_nodes", [x, q], [
-            traj[0:3, :], traj[3:12, :], nodes_n, nodes_m, ca.horzcat(*s_nodes)]),
-    }
-    sym = {"x": x, "q": q, "resid": resid, "p_tip": p_tip, "r_tip": r_tip, "strokes": strokes}
-    out = ShootingFunctions(funcs["newton"], funcs["residual"], funcs["tip"], funcs["jac"],
-                            funcs["nodes"], sym, codegen.start(funcs) if use_codegen else None)
-    out.upgrade()
-    return out
+    return _assemble("twist", c, regions, x, q, resid, (base, rpsi, p, rot, ell), trans, lam,
+                     traj, (nodes_n, nodes_m), use_codegen)
