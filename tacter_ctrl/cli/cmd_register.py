@@ -36,17 +36,25 @@ def register(subparsers) -> None:
     p.add_argument("--max-tre-mm", type=float, default=1.5, help="refuse a fit above this")
     p.add_argument("--seed", type=int, default=0, help="--rig sim: noise seed")
     f = p.add_argument_group("image registration")
-    f.add_argument("--fiducials", metavar="FILE.mrk.json",
-                   help="3D Slicer markups file of the fiducials (LPS or RAS)")
-    f.add_argument("--pointer", metavar="FILE.json",
-                   help="the same fiducials touched with a tracked pointer: JSON "
-                        "{'points_mm': [[x, y, z], ...]} in the tracker frame, same order "
-                        "(omit to record them now from --tracker, one Enter per fiducial)")
-    f.add_argument("--pointer-device", default="PointerToTracker",
-                   help="OpenIGTLink TRANSFORM name of the pointer (when recording)")
-    f.add_argument("--registration", metavar="REG.json",
-                   help="existing tracker -> base registration to add the image part to")
+    for flag, kw in _IMAGE_ARGS:
+        f.add_argument(flag, **kw)
     p.set_defaults(func=run)
+
+
+#: The image-registration options: flag -> add_argument keywords.
+_IMAGE_ARGS = (
+    ("--fiducials", {"metavar": "FILE.mrk.json",
+                     "help": "3D Slicer markups file of the fiducials (LPS or RAS)"}),
+    ("--pointer", {"metavar": "FILE.json",
+                   "help": "the same fiducials touched with a tracked pointer: JSON "
+                           "{'points_mm': [[x, y, z], ...]} in the tracker frame, same order "
+                           "(omit to record them now from --tracker, one Enter per fiducial)"}),
+    ("--pointer-device", {"default": "PointerToTracker",
+                          "help": "OpenIGTLink TRANSFORM name of the pointer (when recording)"}),
+    ("--registration", {"metavar": "REG.json",
+                        "help": "existing tracker -> base registration to add the image part "
+                                "to"}),
+)
 
 
 def _floats_mm(text: str, flag: str) -> tuple[float, ...]:

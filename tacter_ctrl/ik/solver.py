@@ -229,15 +229,9 @@ class IKSolver:
         if best_a is not None:
             return self._finish(problem, layout, best_a, t0, iterations, starts)
         # --- phase B: closest reachable point
-        best_b: _Outcome | None = None
-        for seed, _ in seeds[: self.options.n_starts]:
-            out = self._run("B", problem, layout, topo, seed)
-            iterations += out.iterations
-            starts += 1
-            if best_b is None or out.error_mm < best_b.error_mm:
-                best_b = out
-            if best_b.error_mm * 1e-3 <= self.options.tol:
-                break
+        best_b, iterations, starts = self._phase_b(
+            problem, layout, topo, [s for s, _ in seeds[: self.options.n_starts]], iterations,
+            starts)
         if best_b is None:  # n_starts >= 1 and seeds is never empty: a bug if reached
             raise RuntimeError("IK phase B ran no start")
         if best_b.error_mm * 1e-3 <= self.options.tol:
@@ -251,9 +245,19 @@ class IKSolver:
     def _closest(self, problem, layout, topo, seeds, t0, iterations, starts, ws=None
                  ) -> IKResult:
         """Phase B only (closest reachable point), from the warm start and the seeds."""
-        best = None
         starts_list = ([ws] if ws is not None else []) + [s for s, _ in
                                                           seeds[: self.options.n_starts]]
+        best, iterations, starts = self._phase_b(problem, layout, topo, starts_list,
+                                                 iterations, starts)
+        if best is None:
+            raise SolverError("IK: no start to solve from (empty seed table)")
+        return self._finish(problem, layout, best, t0, iterations, starts, closest=True)
+
+    def _phase_b(self, problem, layout, topo, starts_list, iterations: int, starts: int
+                 ) -> tuple[_Outcome | None, int, int]:
+        """Phase B (closest reachable point) from each start in turn, until one is within the
+        tolerance: (best outcome or None when ``starts_list`` is empty, iterations, starts)."""
+        best: _Outcome | None = None
         for seed in starts_list:
             out = self._run("B", problem, layout, topo, seed)
             iterations += out.iterations
@@ -262,9 +266,7 @@ class IKSolver:
                 best = out
             if best.error_mm * 1e-3 <= self.options.tol:
                 break
-        if best is None:
-            raise SolverError("IK: no start to solve from (empty seed table)")
-        return self._finish(problem, layout, best, t0, iterations, starts, closest=True)
+        return best, iterations, starts
 
     # ------------------------------------------------------------------ helpers
     def _actuation(self, q: np.ndarray, layout: Layout, problem: IKProblem) -> Actuation:

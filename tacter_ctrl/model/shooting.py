@@ -125,6 +125,17 @@ def _distal_weights(regions) -> list:
     return distal
 
 
+def _region_forces(reg: dict, length, h, force_m, grav_m, distal):
+    """Internal force along a region of ``length`` in steps of ``h``: (dn/ds, n at its start,
+    n at its steps + 1 nodes), the tip force plus the weight distal to each node (rolled base
+    frame)."""
+    steps = reg["steps"]
+    dn = -reg["density"] * grav_m
+    n_start = force_m + grav_m * (distal + reg["density"] * length)
+    ks = ca.DM(np.arange(steps + 1)).T * h
+    return dn, n_start, ca.repmat(n_start, 1, steps + 1) + ca.mtimes(dn, ks)
+
+
 def _assemble(prefix: str, c: StackConstants, regions, x, q, resid, tip_state, trans, lam,
               traj, node_wrenches, use_codegen: bool) -> ShootingFunctions:
     """The five functions of a shooting formulation (``{prefix}_newton`` ... ``_nodes``) from
@@ -184,10 +195,7 @@ def build_functions(c: StackConstants, topo: Topology, m_scale: float,
         steps = reg["steps"]
         h = length / steps
         lam_k = lam * ca.DM(reg["mask"]) if n_t else ca.MX.zeros(0)
-        dn = -reg["density"] * grav_m
-        n_start = force_m + grav_m * (distal[i] + reg["density"] * length)
-        ks = ca.DM(np.arange(steps + 1)).T * h
-        n_nodes = ca.repmat(n_start, 1, steps + 1) + ca.mtimes(dn, ks)
+        dn, n_start, n_nodes = _region_forces(reg, length, h, force_m, grav_m, distal[i])
         if steps not in accum:
             accum[steps] = step.mapaccum(f"cf4_{steps}", steps)
         # Cold strain solve where the region (stiffness, tendon set) begins.
@@ -308,10 +316,7 @@ def build_twist_functions(c: StackConstants, topo: Topology, m_scale: float,
         ref[min(treg.tubes)] = 1.0
         rargs = [reg["kse_inv"], kdiag, alpha, ca.DM(present), ca.DM(last), ca.DM(ref), r0,
                  lam_k, ca.DM(reg["mask"])]
-        dn = -reg["density"] * grav_m
-        n_start = force_m + grav_m * (distal[i] + reg["density"] * length)
-        ks = ca.DM(np.arange(steps + 1)).T * h
-        n_nodes = ca.repmat(n_start, 1, steps + 1) + ca.mtimes(dn, ks)
+        dn, n_start, n_nodes = _region_forces(reg, length, h, force_m, grav_m, distal[i])
         if steps not in accum:
             accum[steps] = step.mapaccum(f"twist_{steps}", steps)
         X = start_fn(X, n_start, *rargs)
