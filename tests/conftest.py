@@ -3,8 +3,9 @@
 * Headless plots, interpreted CasADi (no background compiles).
 * ONE cache folder per test session (``TACTER_CACHE_DIR``), shared by every test, by the
   planner's in-process environment cache and by xdist workers (the controller sets it before
-  the workers start, and they inherit it): distance grids of a phantom are built once a run.
-  Set ``TACTER_TEST_CACHE=/some/folder`` to keep that cache between runs while iterating.
+  the workers start, and they inherit it): distance grids of a phantom are built once a run,
+  and the folder is removed at the end of the run. Set ``TACTER_TEST_CACHE=/some/folder`` (or
+  ``TACTER_CACHE_DIR``) to keep that cache between runs while iterating.
 * Session-scoped robot, model, rig configuration, shipped scenarios and their fields.
 * The slowest-test guard: the default run fails when any single test (set-up + call +
   tear-down) takes longer than :data:`tolerances.SLOWEST_DEFAULT_TEST_S`, so the fast tier
@@ -14,16 +15,22 @@
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 
+import pytest
+from tolerances_suite import SLOWEST_DEFAULT_TEST_S
+
+# the environment before any product module is imported (fixtures import them lazily)
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("TACTER_CODEGEN", "0")
 if os.environ.get("TACTER_TEST_CACHE"):
     os.environ["TACTER_CACHE_DIR"] = os.environ["TACTER_TEST_CACHE"]
-os.environ.setdefault("TACTER_CACHE_DIR", tempfile.mkdtemp(prefix="tacter_test_cache_"))
-
-import pytest  # after the environment above, which the imports below read
-from tolerances_suite import SLOWEST_DEFAULT_TEST_S
+#: the cache folder this process made for the run (removed at its end; xdist workers inherit
+#: the controller's and make none)
+_OWN_CACHE: str | None = None
+if not os.environ.get("TACTER_CACHE_DIR"):
+    _OWN_CACHE = os.environ["TACTER_CACHE_DIR"] = tempfile.mkdtemp(prefix="tacter_test_cache_")
 
 SHIPPED = ("typical", "narrow", "deviated")
 
@@ -176,6 +183,11 @@ def pytest_sessionfinish(session, exitstatus):
     if worst > SLOWEST_DEFAULT_TEST_S:
         session.config._tacter_slowest = (node, worst)
         session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
+def pytest_unconfigure(config):
+    if _OWN_CACHE:
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)   # ~150 MB of grids a whole run
 
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
