@@ -243,10 +243,19 @@ def compute_goals(env, point: np.ndarray, tol: float) -> GoalSet:
         seen.append(i)
         keep.append(i)
     if not keep:
+        # every naive goal collides: look for the gap (planners.goals)
+        from planners.goals import search_goals
+
+        found = search_goals(env, point, tol)
+        n = len(Q) + found.tried
+        if len(found.q):
+            return GoalSet(found.q, found.tip_error, found.slack, time.perf_counter() - t0,
+                           n, "ok")
         worst = float(slack.max()) * 1e3
         reason = (f"blocked: every IK solution for the target collides (best clearance slack "
-                  f"{worst:.2f} mm < {checker.inflate * 1e3:.2f} mm over {len(Q)} solutions)")
+                  f"{worst:.2f} mm < {checker.inflate * 1e3:.2f} mm over {len(Q)} solutions; "
+                  f"then {found.describe()})")
         return GoalSet(np.zeros((0, 5)), np.zeros(0), np.zeros(0), time.perf_counter() - t0,
-                       len(Q), reason)
+                       n, reason)
     keep = np.array(keep)
     return GoalSet(Q[keep], err[keep], slack[keep], time.perf_counter() - t0, len(Q), "ok")
