@@ -19,6 +19,7 @@ insertion stroke, whatever it does to the body).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 import weakref
@@ -90,8 +91,9 @@ _LOW_EFFORT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 def low_effort_goals(problem: PlanningProblem) -> np.ndarray:
     """Goal candidates (k, 5) with little actuation: the IK re-solved with the base roll held
     at 0 and at the roll that puts the outer robot's bending plane through the target, added
-    to the problem's IK goals; only valid ones within the goal tolerance are kept (cached per
-    problem: the IK runs once, like the problem's own goals)."""
+    to the problem's IK goals, each without its outer tension when that moves the tip less
+    than the goal tolerance (:func:`outer_is_needless`); only valid ones within the goal
+    tolerance are kept (cached per problem: the IK runs once, like the problem's own goals)."""
     from tacter_ctrl.ik import IKOptions, IKProblem, IKSolver
 
     hit = _LOW_EFFORT.get(problem)
@@ -114,7 +116,15 @@ def low_effort_goals(problem: PlanningProblem) -> np.ndarray:
         r = solver.solve(ik)
         if not r.success:
             continue
-        cands.append(problem.fk.coords.vector(r.coordinates, sp.names))
+        q = problem.fk.coords.vector(r.coordinates, sp.names)
+        if q[2] > 0 and outer_is_needless(problem, q):
+            # the IK's quadratic tension cost never quite zeroes a tendon that barely helps
+            # (the stiff shipped outer robot: 0.09 N, 0.06 deg, in the demo): without it
+            ik0 = dataclasses.replace(ik, bounds={**ik.bounds, sp.names[2]: (0.0, 0.0)})
+            r0 = solver.solve(ik0, warm_start=r)
+            if r0.success:
+                q = problem.fk.coords.vector(r0.coordinates, sp.names)
+        cands.append(q)
     Q = np.clip(np.array(cands), sp.lo, sp.hi) if cands else np.zeros((0, 5))
     if len(Q):
         slack, tip, _, _ = ck.evaluate(Q)
@@ -123,6 +133,15 @@ def low_effort_goals(problem: PlanningProblem) -> np.ndarray:
         Q = Q[ok]
     _LOW_EFFORT[problem] = Q
     return Q
+
+
+def outer_is_needless(problem: PlanningProblem, q: np.ndarray) -> bool:
+    """The outer tension of goal ``q`` (5,) moves the tip less than the goal tolerance (the
+    other coordinates held): it costs effort and does nothing a surgeon would ask for."""
+    q0 = np.array(q, float)
+    q0[2] = 0.0
+    tip = problem.fk.evaluate(np.stack([q, q0]))[0]
+    return float(np.linalg.norm(tip[0] - tip[1])) < problem.goal_tolerance
 
 
 def candidate_goals(problem: PlanningProblem) -> np.ndarray:

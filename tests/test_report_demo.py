@@ -44,3 +44,9 @@ def test_demo_plan_bends_the_robot_in_phases():
     text = " ".join(s["phases"])
     assert "bend the inner robot" in text and "advance the inner robot" in text
     assert s["actuator_travel"]["inner_tension_n"] > MIN_INNER_TENSION
+    # no needless tension: an outer tension at the goal moves the tip by the goal tolerance
+    # at least (the IK's 0.09 N on the stiff shipped outer robot moved it 0.04 mm)
+    from planners.effort import outer_is_needless
+
+    g = q[-1]
+    assert g[2] == 0.0 or not outer_is_needless(pb, g), g
