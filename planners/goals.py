@@ -51,9 +51,9 @@ class GoalSearch:
 
     q : (k, 5) valid goals;  tip_error, slack : (k,) m;  tried : int — IK solves (seeds and
     clearance re-solves);  candidates : int — solutions checked;  failures : dict kind ->
-    [count, best value m] with kinds ``"no IK solution"`` (value: closest tip error),
-    ``"collides: shaft|outer|inner|tip"`` (value: best slack);  insertion_max : m, the
-    shaft's bound (nan: none);  time : s
+    [count, best value m, where (3,) m anatomy or None] with kinds ``"no IK solution"``
+    (value: closest tip error), ``"collides: shaft|outer|inner|tip"`` (value: best slack);
+    insertion_max : m, the shaft's bound (nan: none);  time : s
     """
 
     q: np.ndarray
@@ -65,29 +65,34 @@ class GoalSearch:
     insertion_max: float = math.nan
     time: float = 0.0
 
-    def tally(self, kind: str, value: float, best=max) -> None:
-        c = self.failures.setdefault(kind, [0, value])
+    def tally(self, kind: str, value: float, best=max, where=None) -> None:
+        """Count one failure of ``kind``; keep the best value (and where it was, m)."""
+        c = self.failures.setdefault(kind, [0, value, where])
         c[0] += 1
-        c[1] = best(c[1], value)
+        if best(c[1], value) == value and value != c[1]:
+            c[1], c[2] = value, where
 
     def describe(self) -> str:
         """'N goal candidates tried (...): 40 collide at the inner robot (best slack -0.31 mm),
         ...' for a failure message."""
         parts = []
-        for kind, (n, v) in sorted(self.failures.items(), key=lambda kv: -kv[1][0]):
+        for kind, (n, v, at) in sorted(self.failures.items(), key=lambda kv: -kv[1][0]):
             if kind == "no IK solution":
                 parts.append(f"{n} without an IK solution (closest tip {v * 1e3:.2f} mm)")
             else:
-                where = kind.split(": ", 1)[1]
-                parts.append(f"{n} collide at the {where} (best slack {v * 1e3:.2f} mm)")
+                part = kind.split(": ", 1)[1]
+                loc = "" if at is None else \
+                    f" at {np.round(np.asarray(at) * 1e3, 1).tolist()} mm"
+                parts.append(f"{n} collide at the {part} (best slack {v * 1e3:.2f} mm{loc})")
         return (f"{self.tried} goal candidates tried (IK seeds over roll, inner translation "
                 f"and outer bend, then with the clearance in the IK): " + "; ".join(parts))
 
 
-def body_part_slack(checker, q: np.ndarray) -> tuple[np.ndarray, list[str]]:
+def body_part_slack(checker, q: np.ndarray, where: bool = False):
     """Slack (k,) m of configurations (k, 5) and the body part where it is smallest:
     ``"shaft"``, ``"outer"`` (nodes of the outer robot's radius), ``"inner"`` or ``"tip"``
-    (the last node); ``"stroke"`` for a tendon beyond its stroke."""
+    (the last node); ``"stroke"`` for a tendon beyond its stroke. With ``where`` also that
+    node's position (k, 3) m, anatomy (NaN for the shaft and strokes)."""
     q = np.atleast_2d(q)
     fk = checker.fk
     tip_b, strokes, nodes_b = fk.evaluate(q)
@@ -110,7 +115,11 @@ def body_part_slack(checker, q: np.ndarray) -> tuple[np.ndarray, list[str]]:
         else:
             parts.append("outer" if abs(fk.radius[j[i]] - outer_r) < 1e-9 else "inner")
     slack = np.where(over, -np.inf, np.minimum(gmin, sh))
-    return slack, parts
+    if not where:
+        return slack, parts
+    at = nodes[np.arange(k), j].copy()
+    at[[p in ("shaft", "stroke") for p in parts]] = np.nan
+    return slack, parts, at
 
 
 def shaft_insertion_max(checker, lo: float, hi: float, n: int = 801) -> float:
@@ -191,7 +200,7 @@ def search_goals(env, point: np.ndarray, tol: float) -> GoalSearch:
         results.append(r)
     Q = np.array(cands) if cands else np.zeros((0, 5))
     good = _check(out, ck, Q, point, tol)
-    if not good.any() and len(Q):
+    if not good.any() and len(Q) and CLEARANCE_TRIES > 0:
         # the least-colliding candidates, again with the clearance in the IK
         slack = body_part_slack(ck, Q)[0]
         order = np.argsort(-slack, kind="stable")[:CLEARANCE_TRIES]
@@ -225,7 +234,7 @@ def _check(out: GoalSearch, ck, Q: np.ndarray, point, tol) -> np.ndarray:
     if not len(Q):
         return np.zeros(0, bool)
     out.candidates += len(Q)
-    slack, parts = body_part_slack(ck, Q)
+    slack, parts, at = body_part_slack(ck, Q, where=True)
     tip = ck.fk.to_anatomy(ck.fk.evaluate(Q)[0])
     err = np.linalg.norm(tip - point, axis=1)
     ok = (slack >= ck.inflate) & (err <= tol)
@@ -233,5 +242,6 @@ def _check(out: GoalSearch, ck, Q: np.ndarray, point, tol) -> np.ndarray:
         if err[i] > tol:
             out.tally("no IK solution", float(err[i]), best=min)
         else:
-            out.tally(f"collides: {parts[i]}", float(slack[i]))
+            w = None if np.isnan(at[i, 0]) else at[i]
+            out.tally(f"collides: {parts[i]}", float(slack[i]), where=w)
     return ok

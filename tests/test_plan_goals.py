@@ -104,11 +104,14 @@ def test_blocked_target_reports_the_candidates_and_each_kind_of_failure(scene):
     assert goals.reason.startswith("blocked:"), goals.reason
     m = re.search(r"(\d+) goal candidates tried", goals.reason)
     assert m and int(m.group(1)) >= 16, goals.reason          # the sweep ran
-    m = re.search(r"(\d+) collide at the tip \(best slack (-?[\d.]+) mm\)", goals.reason)
+    m = re.search(r"(\d+) collide at the tip \(best slack (-?[\d.]+) mm at \[(.*?)\] mm\)",
+                  goals.reason)
     assert m and int(m.group(1)) >= 1, goals.reason
     # the best tip slack is the oracle's: the tip sits inside the 2 mm sphere at best by
     # the sphere's radius less the body radius
     assert float(m.group(2)) * 1e-3 == pytest.approx(-2e-3 - fk.radius[-1], abs=0.1e-3)
+    at = np.array([float(x) for x in m.group(3).split(",")]) * 1e-3      # where: the tip
+    assert np.linalg.norm(at - TARGET) <= GOAL_TOL + 0.05e-3
 
 
 def test_body_part_of_a_collision(scene):
