@@ -3,17 +3,23 @@ in-process simulated rig, on the same plan in the same run.
 
 Run: ``python benchmarks/bench_bench.py [--repeats N]``. Starts ``tacter rig-emulator --pty
 --tracker-port 0`` (serial protocol on a pty, EM tracker over OpenIGTLink on loopback, 25 ms
-emulated tracker latency), then per repeat runs the paper configuration OS-IN-L (10 samples,
-3 s) closed loop
+emulated tracker latency), then runs the paper configuration OS-IN-L (10 samples, 3 s) closed
+loop
 
+* once *cold* on the bench, first thing in this process (nothing imported or built yet: what
+  ``tacter run --rig serial:...`` does), then per repeat
 * in process: SimulatedRig + SimulatedTracker (baseline; simulated time, as fast as it goes);
 * on the bench: SerialRig + IGTLTracker + RegisteredTracker (the emulator's hidden transform),
   scored against the emulator's true tip (``TrueTipToBase``).
 
 Prints medians of: control ticks per wall second (and the ratio bench / in-process), tip
-errors, tracker sample -> host read latency (header time to the ``read()`` that returned it,
-including the emulated 25 ms; samples from after the run started), and sample -> setpoint
-latency (header time to the first rig command sent after the read that returned the sample).
+errors; the serial rig's heartbeat gaps (send to send, 50 ms nominal; the device holds past
+200 ms) and FRAME gaps at the host (1 ms nominal), against the gaps a 50 ms thread sees during
+the in-process run (the baseline: what the process itself lets a thread do); tracker sample ->
+host read latency (header time to the ``read()`` that returned it, including the emulated
+25 ms) for the samples read while the control loop runs (from the start hold on), and the share
+read more than 100 ms late; sample -> setpoint latency (header time to the first rig command
+sent after the read that returned the sample).
 """
 
 from __future__ import annotations
@@ -51,19 +57,47 @@ def start_emulator(truth: Path):
     return proc, lines[0].split(" ", 1)[1], int(lines[1].rsplit(":", 1)[1])
 
 
+class Ticker:
+    """A thread that wakes every ``period`` s like the serial rig's heartbeat and keeps its
+    wake times: the gaps a heartbeat would have had in this process (baseline)."""
+
+    def __init__(self, period: float = 0.05):
+        self.period, self.times = period, []
+        self._stop = threading.Event()
+        self._th = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        nxt = time.monotonic()
+        while not self._stop.is_set():
+            self.times.append(time.monotonic())
+            nxt += self.period
+            self._stop.wait(max(0.0, nxt - time.monotonic()))
+
+    def __enter__(self):
+        self._th.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._th.join()
+
+
+def max_gap(times) -> float:
+    """Largest interval between consecutive times, s (NaN with fewer than two)."""
+    return float(np.max(np.diff(times))) if len(times) > 1 else float("nan")
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
 
+    t_import = time.monotonic()
     from hardware.emulator import TRUTH_DEVICE, EmulatorTruth
     from hardware.igtl_tracker import IGTLTracker
     from hardware.registration import RegisteredTracker
     from hardware.rig_config import rig_config
     from hardware.serial_rig import SerialRig
-    from hardware.sim_rig import SimulatedRig
-    from hardware.sim_tracker import SimulatedTracker
-    from tacter_ctrl.control.executor import execute_plan
     from tacter_ctrl.experiments.trajectories import paper_configurations
     from tacter_ctrl.model import TactModel
     from tacter_ctrl.robot_file import load_robot
@@ -72,6 +106,7 @@ def main(argv: list[str]) -> int:
     model = TactModel(robot)
     cfg = rig_config(robot)
     plan = paper_configurations(model, n_poses=10, duration=3.0)["OS-IN-L"]
+    print(f"set-up (imports, model, plan): {time.monotonic() - t_import:.1f} s", flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="tacter-bench-"))
     proc, pty, port = start_emulator(tmp / "truth.json")
     truth = json.loads((tmp / "truth.json").read_text())
@@ -93,40 +128,87 @@ def main(argv: list[str]) -> int:
             self.cmd_times.append(time.monotonic())
             return super().command(*a, **k)
 
+        def _heartbeat_message(self):
+            self.hb_times.append(time.monotonic())
+            return super()._heartbeat_message()
+
+    loop_start = []
+
+    def mark_loop_start():
+        """The control loop runs from the end of ClosedLoop.start (stale samples dropped)."""
+        from tacter_ctrl.control.loop import ClosedLoop
+
+        start = ClosedLoop.start
+
+        def timed(self, a0):
+            start(self, a0)
+            loop_start.append(time.monotonic())
+        ClosedLoop.start = timed
+
+    def bench_run():
+        from tacter_ctrl.control.executor import execute_plan
+
+        rig = TimedRig(pty, robot)
+        rig.cmd_times, rig.hb_times = [], []
+        with rig, TimedTracker("127.0.0.1", port) as em, \
+                IGTLTracker("127.0.0.1", port, device=TRUTH_DEVICE) as tt:
+            em.log = []
+            EmulatorTruth(tt, np.linalg.inv(si("base_from_robot_base_mm"))).attach(rig)
+            time.sleep(0.1)
+            reg = np.linalg.inv(si("tracker_from_robot_base_mm"))
+            n0 = len(loop_start)
+            r = execute_plan(plan, rig, model,
+                             tracker=RegisteredTracker(em, reg, rig=rig).connect())
+        t_loop = loop_start[n0] if len(loop_start) > n0 else float("inf")
+        cmds = np.array(rig.cmd_times)
+        rl, sl = [], []
+        for t_read, t_sample in em.log:
+            if t_sample < t_loop:
+                continue
+            rl.append(t_read - t_sample)
+            k = np.searchsorted(cmds, t_read)
+            if k < len(cmds):
+                sl.append(cmds[k] - t_sample)
+        return r, max_gap(rig.hb_times), max_gap(list(rig.frame_times)), rl, sl
+
     rates = {"in-process": [], "bench": []}
     errs = {"in-process": [], "bench": []}
+    gaps = {"in-process": [], "bench": [], "frames": []}
     read_lat, set_lat = [], []
     try:
+        t0 = time.monotonic()
+        mark_loop_start()
+        cold, hb, fr, rl, sl = bench_run()
+        print(f"cold bench run (first thing in the process): {time.monotonic() - t0:.1f} s, "
+              f"completed {cold.completed}"
+              + ("" if cold.completed else f" ({'; '.join(cold.notes[-1:])})")
+              + f"; heartbeat gap max {hb * 1e3:.0f} ms, FRAME gap max {fr * 1e3:.0f} ms; "
+              f"samples read > 100 ms late {np.mean(np.array(rl) > 0.1) * 100:.1f} % "
+              f"(n={len(rl)}); sample -> setpoint p95 "
+              f"{np.percentile(sl, 95) * 1e3 if sl else float('nan'):.0f} ms", flush=True)
+        from hardware.sim_rig import SimulatedRig
+        from hardware.sim_tracker import SimulatedTracker
+        from tacter_ctrl.control.executor import execute_plan
+
         for rep in range(args.repeats):
-            with SimulatedRig(robot, cfg, seed=3 + rep) as srig, \
+            with Ticker() as tick, SimulatedRig(robot, cfg, seed=3 + rep) as srig, \
                     SimulatedTracker(srig, seed=4 + rep) as st:
                 r = execute_plan(plan, srig, model, tracker=st)
             rates["in-process"].append(r.rate)
             errs["in-process"].append((r.mean_error, r.max_error))
-            rig = TimedRig(pty, robot)
-            rig.cmd_times = []
-            with rig, TimedTracker("127.0.0.1", port) as em, \
-                    IGTLTracker("127.0.0.1", port, device=TRUTH_DEVICE) as tt:
-                em.log = []
-                EmulatorTruth(tt, np.linalg.inv(si("base_from_robot_base_mm"))).attach(rig)
-                time.sleep(0.1)
-                reg = np.linalg.inv(si("tracker_from_robot_base_mm"))
-                t_run = time.monotonic()       # samples queued before the run: not timed
-                r = execute_plan(plan, rig, model,
-                                 tracker=RegisteredTracker(em, reg, rig=rig).connect())
+            gaps["in-process"].append(max_gap(tick.times))
+            r, hb, fr, rl, sl = bench_run()
             rates["bench"].append(r.rate)
             errs["bench"].append((r.mean_error, r.max_error))
-            cmds = np.array(rig.cmd_times)
-            for t_read, t_sample in em.log:
-                if t_sample < t_run:
-                    continue
-                read_lat.append(t_read - t_sample)
-                k = np.searchsorted(cmds, t_read)
-                if k < len(cmds):
-                    set_lat.append(cmds[k] - t_sample)
+            gaps["bench"].append(hb)
+            gaps["frames"].append(fr)
+            read_lat += rl
+            set_lat += sl
             print(f"repeat {rep + 1}: in-process {rates['in-process'][-1]:.1f} ticks/s, "
                   f"bench {rates['bench'][-1]:.1f} ticks/s, bench completed {r.completed}"
-                  + ("" if r.completed else f" ({'; '.join(r.notes[-1:])})"), flush=True)
+                  + ("" if r.completed else f" ({'; '.join(r.notes[-1:])})")
+                  + f"; heartbeat gap max {hb * 1e3:.0f} ms (50 ms thread in process "
+                  f"{gaps['in-process'][-1] * 1e3:.0f} ms)", flush=True)
     finally:
         proc.send_signal(signal.SIGINT)
         try:
@@ -141,10 +223,15 @@ def main(argv: list[str]) -> int:
         v = np.array(v) * 1e3
         print(f"tip error {k}: mean {med(v[:, 0]):.3f} mm, max {med(v[:, 1]):.3f} mm "
               "(median over repeats)")
-    print(f"tracker sample -> host read: median {med(read_lat) * 1e3:.1f} ms "
-          f"(emulated tracker latency 25 ms), p95 {np.percentile(read_lat, 95) * 1e3:.1f} ms, "
-          f"n={len(read_lat)}; read more than 100 ms late: "
-          f"{np.mean(np.array(read_lat) > 0.1) * 100:.1f} % of samples")
+    gi, gb = med(gaps["in-process"]), med(gaps["bench"])
+    print(f"largest gap of a 50 ms thread (median over repeats): serial heartbeat {gb * 1e3:.0f}"
+          f" ms, in-process baseline {gi * 1e3:.0f} ms, ratio {gb / gi:.2f}; FRAME gap at the "
+          f"host {med(gaps['frames']) * 1e3:.0f} ms (device watchdog and host frame timeout: "
+          "200 ms)")
+    rl = np.array(read_lat)
+    print(f"tracker sample -> host read while the loop runs: median {med(rl) * 1e3:.1f} ms "
+          f"(emulated tracker latency 25 ms), p95 {np.percentile(rl, 95) * 1e3:.1f} ms, "
+          f"n={len(rl)}; read more than 100 ms late: {np.mean(rl > 0.1) * 100:.1f} % of samples")
     print(f"tracker sample -> first setpoint after its read: median "
           f"{med(set_lat) * 1e3:.1f} ms, p95 {np.percentile(set_lat, 95) * 1e3:.1f} ms")
     return 0

@@ -255,11 +255,18 @@ class DeviceEmulator:
     fd : int — read/write file descriptor.
     frame_rate : Hz of FRAME streaming (default the rig file's, 1 kHz).
     tracker : TrackerServer or None — the bench's EM tracker, served from the same loop.
-    max_catch_up : steps run in one go when the loop fell behind (then time skips ahead).
+    max_catch_up : steps run in one go when the loop fell behind (then the lost time is
+        dropped: the device clock falls behind the wall clock). Kept well under the host
+        watchdog less the heartbeat period (200 - 50 ms): heartbeats read before a catch-up
+        count at the device time it starts from, so a longer catch-up would trip the watchdog
+        on a host that sent every heartbeat.
+    service_period : s of wall time between link services (read host bytes, write queued
+        ones) during a catch-up.
     """
 
     def __init__(self, device: SimDevice, fd: int, *, frame_rate: float | None = None,
-                 max_catch_up: int = 200, tracker: TrackerServer | None = None):
+                 max_catch_up: int = 50, tracker: TrackerServer | None = None,
+                 service_period: float = 0.005):
         self.device = device
         self.tracker = tracker
         if device.heartbeat_timeout is None:
@@ -272,6 +279,7 @@ class DeviceEmulator:
         self.frames_sent = 0
         self.frames_dropped = 0
         self.max_catch_up = max_catch_up
+        self.service_period = service_period
         self._out = bytearray()
         self.last_host_wall = None
         self.host_seq: int | None = None    # seq of the last accepted host packet
@@ -308,6 +316,13 @@ class DeviceEmulator:
         t = msg.TYPE
         self.last_host_wall = time.monotonic()
         if t == MsgType.HELLO:
+            # A new session starts clean: what was queued for a host that went away (FRAMEs,
+            # the HOST_WATCHDOG fault of the gap between sessions) is dropped, as a USB
+            # device's transmit buffer is when the port closes; the new host would otherwise
+            # read a fault of the gap and hold at once. The 0x00 ends a packet the last write
+            # may have cut in two (the host skips empty packets): without it the tail of that
+            # packet would swallow the VERSION.
+            self._out[:] = b"\x00"
             v = d.hello(msg.proto_major, msg.heartbeat_timeout_ms, msg.frame_rate_hz)
             if msg.proto_major == protocol.PROTOCOL_MAJOR:
                 self.streaming = True
@@ -344,6 +359,20 @@ class DeviceEmulator:
         else:                                   # device-to-host types sent to the device
             self._send(protocol.Ack(int(t), seq, int(AckStatus.BAD_REQUEST)))
 
+    def _read_host(self) -> None:
+        """Apply whatever the host sent (non-blocking)."""
+        try:
+            data = os.read(self.fd, 4096)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            if exc.errno != errno.EIO:       # EIO: no process has the slave open
+                raise
+            return
+        if data:
+            for seq, msg in self.decoder.feed(data):
+                self.handle(seq, msg)
+
     def serve(self, duration: float | None = None, stop=None, idle_exit: float | None = None):
         """Run until ``duration`` s passed, ``stop.is_set()``, or no host byte for
         ``idle_exit`` s after the first one. Returns the number of frames sent."""
@@ -361,23 +390,21 @@ class DeviceEmulator:
             if (idle_exit is not None and self.last_host_wall is not None
                     and now - self.last_host_wall > idle_exit):
                 break
-            # read whatever the host sent
-            try:
-                data = os.read(self.fd, 4096)
-            except BlockingIOError:
-                data = b""
-            except OSError as exc:
-                if exc.errno != errno.EIO:       # EIO: no process has the slave open
-                    raise
-                data = b""
-            if data:
-                for seq, msg in self.decoder.feed(data):
-                    self.handle(seq, msg)
-                frame_period = 1.0 / self.frame_rate
+            self._read_host()
+            frame_period = 1.0 / self.frame_rate
             # advance the simulation to the wall clock
             target = dev0 + (now - wall0)
             steps = 0
+            served = time.monotonic()
             while d.t + d.dt <= target + 1e-9 and steps < self.max_catch_up:
+                if time.monotonic() - served >= self.service_period:
+                    # catching up takes wall time too: keep the link served meanwhile (as
+                    # firmware does in its interrupts), else the host sees no FRAME and the
+                    # device no heartbeat for the whole catch-up
+                    self._flush()
+                    self._read_host()
+                    frame_period = 1.0 / self.frame_rate
+                    served = time.monotonic()
                 d.step()
                 steps += 1
                 for f in d.pop_faults():

@@ -185,6 +185,11 @@ class SerialRig(Rig):
             for _, msg in self.decoder.feed(data):
                 if isinstance(msg, protocol.Version):
                     self.version = msg
+                elif isinstance(msg, protocol.Frame) and self.version is None:
+                    # before the VERSION: the previous session's (queued while no host
+                    # read); checked (a wrong shape is a ProtocolError) but not kept
+                    validate_frame_shape(msg, len(self.cfg.axes),
+                                         len(self.cfg.tension_sensor.sensors), self.port)
                 elif isinstance(msg, protocol.Frame):
                     self._take_frame(msg)       # validated: a wrong shape is ProtocolError
             if self.version is not None:
@@ -316,7 +321,9 @@ class SerialRig(Rig):
         if self._timed_out or self._frame is None:
             return
         age = time.monotonic() - self._frame_wall
-        if age > self.frame_timeout:
+        if age > self.frame_timeout and self._ser.in_waiting == 0:
+            # (bytes waiting: the device spoke, this host was late to read -- a stalled
+            # host, not a silent device; the next read takes them)
             try:
                 self._write(protocol.Stop())
             except Exception:   # noqa: BLE001 - the event says what happened

@@ -233,3 +233,19 @@ def test_missing_port_is_actionable(robot):
 def test_constructor_does_not_open_the_port(robot):
     rig = SerialRig("/dev/does-not-exist-tacter", robot)     # no error until connect()
     assert not rig.connected
+
+
+
+def test_a_new_session_after_a_gap_starts_clean(emulator, robot):
+    """Host A closes; the device keeps streaming into the pty and its host watchdog fires in
+    the gap; host B's session must not inherit any of it: no fault and no event (a queued
+    FAULT of the gap, or a backlog of A's frames that starves B's watchdogs, used to hold B)."""
+    _, path = emulator
+    for session in range(3):
+        with SerialRig(path, robot) as rig:
+            t0 = rig.read().t
+            time.sleep(0.3)
+            assert rig.fault is None, (session, rig.fault)
+            assert rig.events() == [], session
+            assert rig.read().t > t0
+        time.sleep(WATCHDOG_S * 2)      # the device's host watchdog fires in the gap

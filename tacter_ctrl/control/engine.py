@@ -222,18 +222,20 @@ class ClosedLoopPolicy:
         self.t_run = s.t_plan
         self.sched: Any = None
         self.b_f: np.ndarray | None = None
-        self.ir: int | None = None
+        self.ir: int | None = self.loop.kin.base_axes.get("base_roll")
+        if s.opts.reconfigure and self.ir is not None:
+            # built here, before the approach: its set-up takes ~1 s, which inside the start
+            # hold left the loop without a tick (the tracker unread, no setpoint) that long
+            from tacter_ctrl.control.reconfigure import RollScheduler
+
+            self.sched = RollScheduler(self.loop.kin, s.rig.cfg, s.t_plan, s.targets,
+                                       s.planned, max_delta=getattr(self.loop.controller,
+                                                                    "max_delta", None))
 
     def prepare(self) -> None:
         """The start hold (:class:`StartHold`), then the run's clock and sample times."""
         s, loop = self.s, self.loop
         loop.start(s.targets[0])
-        if s.opts.reconfigure and "base_roll" in loop.kin.base_axes:
-            from tacter_ctrl.control.reconfigure import RollScheduler
-
-            self.sched = RollScheduler(loop.kin, s.rig.cfg, s.t_plan, s.targets, s.planned,
-                                       max_delta=getattr(loop.controller, "max_delta", None))
-        self.ir = loop.kin.base_axes.get("base_roll")
         hold = StartHold(self)
         length = hold.run()
         self.b_f = hold.b_f
