@@ -249,3 +249,39 @@ def test_a_new_session_after_a_gap_starts_clean(emulator, robot):
             assert rig.events() == [], session
             assert rig.read().t > t0
         time.sleep(WATCHDOG_S * 2)      # the device's host watchdog fires in the gap
+
+
+def test_an_emulator_behind_real_time_keeps_the_link_served(robot):
+    """A device loop at half real time (2 ms a 1 ms step) is always catching up. The link
+    must stay served meanwhile: the host gets FRAMEs and the device reads the heartbeats, so
+    neither watchdog fires (a 200-step catch-up went 400 ms without either, and the device
+    held a host that had sent every heartbeat)."""
+    from hardware.emulator import DeviceEmulator
+    from hardware.plants import StiffnessPlant
+    from hardware.sim_device import SimDevice
+
+    dev = SimDevice(rig_config(robot), StiffnessPlant(robot), heartbeat_timeout=None)
+    step = dev.step
+
+    def slow_step():
+        time.sleep(0.002)
+        step()
+    dev.step = slow_step
+    master, slave, path = open_pty()
+    emu = DeviceEmulator(dev, master)
+    stop = threading.Event()
+    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
+    th.start()
+    try:
+        with SerialRig(path, robot) as rig:
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 1.5:
+                time.sleep(0.05)
+                assert rig.fault is None, rig.fault
+            assert not [e for e in rig.events() if e.severity >= 2]
+            assert dev.state != DeviceState.FAULT
+    finally:
+        stop.set()
+        th.join(5)
+        os.close(master)
+        os.close(slave)
