@@ -43,6 +43,12 @@ from hardware.sim_tracker import SimulatedTracker, TrackerOptions
 #: TRANSFORM device names served by :class:`TrackerServer`.
 TIP_DEVICE = "TipToTracker"
 TRUTH_DEVICE = "TrueTipToBase"
+#: The true tip in the tracker's frame *now* (no noise, no latency, 100 Hz): what a perfect
+#: tracker would read. Mapped by a registration it scores a bench run in the registered base
+#: frame (``tacter execute/run --truth igtl:HOST:PORT``), registration error included.
+TRUTH_NOW_DEVICE = "TrueTipToTracker"
+#: Sample period of :data:`TRUTH_NOW_DEVICE`, s.
+TRUTH_NOW_PERIOD = 0.01
 #: A client whose unsent bytes exceed this is dropped (it stopped reading).
 CLIENT_BACKLOG_BYTES = 1 << 20
 
@@ -160,6 +166,7 @@ class TrackerServer:
         self.clients: list[list] = []           # [socket, bytearray of unsent bytes]
         self.samples_sent = 0
         self._started = False
+        self._next_truth_now = -math.inf
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -201,8 +208,8 @@ class TrackerServer:
         self.truth.record()
         self._accept()
         frames = self.tracker.read()
+        out = bytearray()
         if frames:
-            out = bytearray()
             for f in frames:
                 stamp = f.t + wall_minus_dev
                 if not (math.isfinite(stamp) and 0 <= stamp < 2 ** 32):
@@ -213,6 +220,14 @@ class TrackerServer:
                 p, R = self.truth.true_tip_pose(f.t)
                 out += self._message(TRUTH_DEVICE, p, R, stamp)
             self.samples_sent += len(frames)
+        t_dev = self.truth.now()
+        if self.clients and t_dev >= self._next_truth_now:
+            self._next_truth_now = (max(self._next_truth_now, t_dev - TRUTH_NOW_PERIOD)
+                                    + TRUTH_NOW_PERIOD)
+            p, R = self.truth.true_tip_pose(t_dev)
+            out += self._message(TRUTH_NOW_DEVICE, self.T[:3, :3] @ p + self.T[:3, 3],
+                                 self.T[:3, :3] @ R, t_dev + wall_minus_dev)
+        if out:
             for cl in self.clients:
                 cl[1] += out
         alive = []

@@ -35,7 +35,7 @@ from hardware.errors import HardwareError
 
 __all__ = ["RIG_FORMS", "TRACKER_FORMS", "RigSpec", "SpecError", "TrackerSpec",
            "check_specs", "default_tracker_spec", "make_rig", "make_tracker", "parse_rig_spec",
-           "parse_tracker_spec"]
+           "parse_tracker_spec", "TruthTap"]
 
 #: accepted rig spec forms, as shown in error messages and --help
 RIG_FORMS = "sim | serial:PORT"
@@ -199,7 +199,8 @@ def make_rig(spec: str | RigSpec, robot, cfg=None, *, seed: int = 0, log=None,
 def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None,
                  ndi: Mapping[str, Any] | None = None,
                  igtl: Mapping[str, Any] | None = None,
-                 registration: str | Path | None = None, robot=None):
+                 registration: str | Path | None = None, robot=None,
+                 truth: str | TrackerSpec | None = None):
     """Build (not connect) the tracker a spec names, or None for ``"none"``.
 
     Parameters
@@ -215,6 +216,11 @@ def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None
         then seen in the robot base frame (:class:`hardware.registration.RegisteredTracker`);
         a file of another robot (``robot``) or with a non-rigid matrix is refused.
     robot : the robot the registration must belong to.
+    truth : ``"igtl:HOST:PORT"`` or None. Diagnostics on the rig emulator (``tacter
+        rig-emulator --tracker-port``): while the tracker is connected the rig tells its true
+        tip, the emulator's noise-free ``TrueTipToTracker`` mapped by the same registration,
+        so a run is scored against it (registration error included) instead of against the
+        noisy tracker.
 
     Returns
     -------
@@ -227,11 +233,70 @@ def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None
     """
     tracker = _make_tracker(parse_tracker_spec(spec), rig, seed=seed, log=log, ndi=ndi,
                             igtl=igtl)
-    if tracker is None or registration is None:
+    ts = None if truth is None else parse_tracker_spec(truth)
+    if ts is not None and (ts.kind != "igtl" or tracker is None):
+        raise SpecError(f"truth {str(ts)!r}: expected igtl:HOST:PORT (the rig emulator's "
+                        "tracker server) and a tracker to score beside")
+    if tracker is None or (registration is None and ts is None):
         return tracker
     from hardware.registration import RegisteredTracker, load_registration
 
-    return RegisteredTracker(tracker, load_registration(registration, robot), rig=rig)
+    reg = None if registration is None else load_registration(registration, robot)
+    if reg is not None:
+        tracker = RegisteredTracker(tracker, reg, rig=rig)
+    if ts is None:
+        return tracker
+    from hardware.emulator import TRUTH_NOW_DEVICE, TRUTH_NOW_PERIOD
+    from hardware.igtl_tracker import IGTLTracker
+
+    seen = IGTLTracker(str(ts.host), int(ts.port), device=TRUTH_NOW_DEVICE,
+                       rate_hz=1.0 / TRUTH_NOW_PERIOD)
+    return TruthTap(tracker, RegisteredTracker(seen, reg), rig)
+
+
+class TruthTap:
+    """A tracker whose connection gives ``rig`` a ``true_tip_pose()`` from a second, noise-free
+    stream (the rig emulator's ``TrueTipToTracker``, registered like the tracker): newest
+    sample, (position (3,) m, rotation (3, 3)) in the tracker's output frame. Everything else
+    is the tracker's."""
+
+    def __init__(self, tracker, truth, rig):
+        self.inner, self.truth, self.rig = tracker, truth, rig
+        self._last = None
+
+    def connect(self):
+        self.inner.connect()
+        try:
+            self.truth.connect()
+        except BaseException:
+            self.inner.close()
+            raise
+        self.rig.true_tip_pose = self._pose
+        return self
+
+    def close(self) -> None:
+        self.rig.__dict__.pop("true_tip_pose", None)
+        try:
+            self.truth.close()
+        finally:
+            self.inner.close()
+
+    def __enter__(self):
+        return self.connect()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _pose(self, t: float | None = None):
+        for f in self.truth.read():
+            if f.valid:
+                self._last = f
+        if self._last is None:
+            raise HardwareError("the rig emulator sent no TrueTipToTracker sample yet")
+        return self._last.position.copy(), self._last.rotation.copy()
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
 
 
 def _make_tracker(ts: TrackerSpec, rig, *, seed: int, log, ndi, igtl):

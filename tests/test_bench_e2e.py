@@ -31,11 +31,21 @@ def _tacter(*args, timeout=60):
 @pytest.fixture
 def bench(tmp_path):
     """Emulator process: (pty path, tracker port, truth dict path)."""
+    yield from _bench(tmp_path, duration=120, idle_exit=5)
+
+
+@pytest.fixture
+def long_bench(tmp_path):
+    """As ``bench``, for a test that plans between its CLI calls (15 min, 2 min idle)."""
+    yield from _bench(tmp_path, duration=900, idle_exit=120)
+
+
+def _bench(tmp_path, duration, idle_exit):
     truth = tmp_path / "truth.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "tacter_ctrl.cli.main", "rig-emulator", "--pty",
-         "--tracker-port", "0", "--seed", "3", "--duration", "120", "--idle-exit", "5",
-         "--truth-file", str(truth)],
+         "--tracker-port", "0", "--seed", "3", "--duration", str(duration), "--idle-exit",
+         str(idle_exit), "--truth-file", str(truth)],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
     lines = []
 
@@ -145,9 +155,9 @@ def test_busy_port_is_one_line_exit_2(bench, capsys, robot, tmp_path):
 def test_closed_loop_through_the_bench_and_in_process(bench, robot, model, rig_cfg):
     """SerialRig + IGTLTracker + registration (the emulator's hidden transform, into the
     mounted robot base) + execute_plan on a paper configuration, scored against the
-    emulator's true tip; then the same plan on the in-process SimulatedRig. The in-process
-    run goes first: it also builds the closed loop's CasADi functions, whose first build holds
-    the GIL longer than the serial rig's 200 ms heartbeat watchdog (the rig then holds)."""
+    emulator's true tip; then the same plan on the in-process SimulatedRig (either order
+    works: the holds once blamed on the first closed-loop build were the emulator's
+    200-step catch-ups, see benchmarks/bench_bench.py)."""
     from tolerances_hw import BENCH_CLOSED_LOOP_MAX_M, BENCH_CLOSED_LOOP_MEAN_M
 
     from hardware.emulator import TRUTH_DEVICE, EmulatorTruth
@@ -225,3 +235,201 @@ def test_emulator_that_falls_behind_keeps_its_clock_and_tracker(robot, rig_cfg):
         server.close()
         os.close(master)
         os.close(slave)
+
+
+def _mounted_registration(truth_file, robot, path):
+    """The registration ``tacter register`` recovers (tracker -> the base as mounted), taken
+    from the emulator's truth file: for runs that test the run, not the fit."""
+    from hardware.registration import Registration
+
+    M = np.array(json.loads(truth_file.read_text())["tracker_from_robot_base_mm"], dtype=float)
+    M[:3, 3] *= 1e-3
+    name, sha = robot_identity(robot)
+    return save_registration(Registration(np.linalg.inv(M), name, sha, 0.0, 0.0, 0, 0), path)
+
+
+def _in_process_registered(plan, robot, model, rig_cfg, seed=3):
+    """The same plan on the in-process SimulatedRig with what a registration gives on the
+    bench: the true tip, and so the tracker, in the base *as mounted* (the rig's base
+    perturbation removed). Without it the simulated tracker reads in the nominal base, and its
+    0.4 mm axial mount offset stays in every error of a plan at the insertion and translation
+    lower limits (nothing can retract): that was the 0.35 mm bench vs in-process gap."""
+    from hardware.sim_rig import SimulatedRig
+    from hardware.sim_tracker import SimulatedTracker
+    from tacter_ctrl.control.executor import execute_plan
+
+    with SimulatedRig(robot, rig_cfg, seed=seed) as srig:
+        Rb, pb = srig.plant.perturbation.base_transform()
+        nominal = srig.true_tip_pose
+
+        def mounted(t=None):
+            p, R = nominal(t)
+            return Rb.T @ (p - pb), Rb.T @ R
+        srig.true_tip_pose = mounted
+        with SimulatedTracker(srig, seed=seed + 1) as st:
+            return execute_plan(plan, srig, model, tracker=st)
+
+
+def _short_plan_file(model, path):
+    """A paper configuration (OS-IN-L, 1.5 s) as a plan file of the shipped robot."""
+    from tacter_ctrl.experiments.trajectories import paper_configurations
+    from tacter_ctrl.plans.files import save_plan
+    from tacter_ctrl.plans.types import Plan, PlanStats
+
+    traj = paper_configurations(model, n_poses=6, duration=1.5, only=("OS-IN-L",))[
+        "OS-IN-L"].trajectory
+    src = str(getattr(model.robot, "source", "") or "")
+    plan = Plan("", "point", np.asarray(traj.tip[-1], dtype=float), src, "paper", 0, True,
+                PlanStats(duration=float(traj.duration)), traj)
+    save_plan(plan, path)
+    from tacter_ctrl.plans.files import load_plan
+    return load_plan(path)
+
+
+def _bench_execute(pty, port, plan_file, reg, timeout=120):
+    r = _tacter("execute", str(plan_file), "--rig", f"serial:{pty}", "--tracker",
+                f"igtl:127.0.0.1:{port}", "--registration", str(reg), "--truth",
+                f"igtl:127.0.0.1:{port}", "--json", timeout=timeout)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    return json.loads(r.stdout[r.stdout.index("{"):])
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_execute_over_the_bench_matches_in_process(bench, tmp_path, robot, model, rig_cfg):
+    """``tacter execute --rig serial:PTY --tracker igtl:... --registration --truth`` closes
+    the loop through the wire protocol and the network, scored against the emulator's
+    noise-free true tip through the same registration; the same plan in process (registered
+    alike) is within 0.2 mm of it."""
+    from tolerances_hw import (
+        BENCH_CLOSED_LOOP_MAX_M,
+        BENCH_CLOSED_LOOP_MEAN_M,
+        BENCH_VS_IN_PROCESS_M,
+    )
+
+    pty, port, truth = bench
+    plan = _short_plan_file(model, tmp_path / "plan.json")
+    t0 = time.monotonic()
+    rep = _bench_execute(pty, port, tmp_path / "plan.json",
+                         _mounted_registration(truth, robot, tmp_path / "reg.json"))
+    assert rep["completed"] and rep["closed_loop"] and rep["truth"] == "true tip", rep
+    assert rep["mean_error_mm"] * 1e-3 <= BENCH_CLOSED_LOOP_MEAN_M, rep
+    assert rep["max_error_mm"] * 1e-3 <= BENCH_CLOSED_LOOP_MAX_M, rep
+    t1 = time.monotonic()
+    sim = _in_process_registered(plan, robot, model, rig_cfg)
+    print(f"bench execute {t1 - t0:.1f} s, in process {time.monotonic() - t1:.1f} s")
+    assert sim.completed, sim.summary()
+    print(f"bench mean {rep['mean_error_mm']:.3f} max {rep['max_error_mm']:.3f} mm "
+          f"({rep['ticks_per_wall_s']} ticks/s); in process mean {sim.mean_error * 1e3:.3f} "
+          f"max {sim.max_error * 1e3:.3f} mm")
+    assert abs(rep["mean_error_mm"] * 1e-3 - sim.mean_error) <= BENCH_VS_IN_PROCESS_M, \
+        (rep["mean_error_mm"], sim.mean_error * 1e3)
+
+
+def test_truth_tap_gives_the_rig_the_registered_true_tip(robot, rig_cfg, tmp_path):
+    """``make_tracker(..., registration=..., truth='igtl:...')`` (what ``--truth`` builds):
+    while connected the serial rig tells its true tip, the emulator's noise-free
+    TrueTipToTracker mapped by the registration; at rest it is the device's true tip in the
+    registered base to float32 precision, the noisy tracker agrees within its noise."""
+    from hardware.capabilities import KnowsTrueTip
+    from hardware.emulator import DeviceEmulator, TrackerServer, open_pty
+    from hardware.factory import make_tracker
+    from hardware.plants import StiffnessPlant
+    from hardware.registration import Registration
+    from hardware.serial_rig import SerialRig
+    from hardware.sim_device import SimDevice
+
+    dev = SimDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None)
+    master, slave, path = open_pty()
+    server = TrackerServer(dev, 0)
+    emu = DeviceEmulator(dev, master, tracker=server)
+    stop = threading.Event()
+    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
+    th.start()
+    name, sha = robot_identity(robot)
+    reg = save_registration(Registration(np.linalg.inv(server.T), name, sha, 0.0, 0.0, 0, 0),
+                            tmp_path / "reg.json")
+    try:
+        with SerialRig(path, robot) as rig:
+            tr = make_tracker(f"igtl:127.0.0.1:{server.port}", rig, registration=reg,
+                              robot=robot, truth=f"igtl:127.0.0.1:{server.port}")
+            assert not isinstance(rig, KnowsTrueTip)
+            with tr:
+                assert isinstance(rig, KnowsTrueTip)
+                time.sleep(0.3)
+                p, R = rig.true_tip_pose()
+                p_dev, R_dev = server.truth.true_tip_pose(dev.t)     # device base frame
+                np.testing.assert_allclose(p, p_dev, atol=2e-6)
+                np.testing.assert_allclose(R, R_dev, atol=1e-5)
+                seen = [f.position for f in tr.read() if f.valid]
+                assert seen and np.linalg.norm(np.mean(seen, axis=0) - p) < 1.5e-3
+            assert not isinstance(rig, KnowsTrueTip)
+    finally:
+        stop.set()
+        th.join(5)
+        server.close()
+        os.close(master)
+        os.close(slave)
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+@pytest.mark.timeout(900)
+def test_register_plan_execute_on_a_phantom_through_the_bench(long_bench, tmp_path, robot,
+                                                              model, rig_cfg):
+    """The whole bench chain by the CLI, as a lab runs it: ``tacter register`` against the
+    emulator, ``tacter plan`` in the shipped typical phantom, ``tacter execute`` over the
+    serial rig and the OpenIGTLink tracker with that registration (scored against the
+    emulator's true tip through it): mean <= 0.5 mm, max <= 1.5 mm, and within 0.2 mm of the
+    same plan in process."""
+    from tolerances_hw import (
+        BENCH_CLOSED_LOOP_MAX_M,
+        BENCH_CLOSED_LOOP_MEAN_M,
+        BENCH_VS_IN_PROCESS_M,
+    )
+
+    from tacter_ctrl.plans.files import load_plan
+
+    pty, port, _ = long_bench
+    reg = tmp_path / "reg.json"
+    r = _tacter("register", "--rig", f"serial:{pty}", "--tracker", f"igtl:127.0.0.1:{port}",
+                "-o", str(reg), timeout=300)
+    assert r.returncode == 0, r.stderr
+    r = _tacter("plan", "--scenario", "typical", "--target", "sphenoid_ostium", "-o",
+                str(tmp_path / "plan.json"), timeout=300)
+    assert r.returncode == 0, r.stderr
+    rep = _bench_execute(pty, port, tmp_path / "plan.json", reg, timeout=300)
+    assert rep["completed"] and rep["closed_loop"] and rep["truth"] == "true tip", rep
+    assert rep["mean_error_mm"] * 1e-3 <= BENCH_CLOSED_LOOP_MEAN_M, rep
+    assert rep["max_error_mm"] * 1e-3 <= BENCH_CLOSED_LOOP_MAX_M, rep
+    sim = _in_process_registered(load_plan(tmp_path / "plan.json"), robot, model, rig_cfg)
+    print(f"bench mean {rep['mean_error_mm']:.3f} max {rep['max_error_mm']:.3f} mm; in "
+          f"process mean {sim.mean_error * 1e3:.3f} max {sim.max_error * 1e3:.3f} mm")
+    assert sim.completed, sim.summary()
+    assert abs(rep["mean_error_mm"] * 1e-3 - sim.mean_error) <= BENCH_VS_IN_PROCESS_M
+
+
+def test_experiment_reads_the_registration_file_of_tacter_register(capsys, tmp_path, robot):
+    """``tacter experiment --registration`` reads the same file as execute/run/teleop: a file
+    of another robot, a non-rigid matrix and the old raw ``tracker_to_base`` JSON are refused
+    in one line, exit 2, before any rig is built."""
+    name, sha = robot_identity(robot)
+    M = np.eye(4)
+    M[:3, 3] = (1e-3, 0, 0)
+    good = save_registration(Registration(M, name, sha, 1e-4, 2e-4, 4, 2), tmp_path / "g.json")
+    data = json.loads(good.read_text())
+    (tmp_path / "other.json").write_text(json.dumps(dict(data, robot="tacter-3tube")))
+    S = np.eye(4)
+    S[1, 1] = 1.1
+    (tmp_path / "shear.json").write_text(json.dumps(dict(data, tracker_to_base_mm=S.tolist())))
+    (tmp_path / "raw.json").write_text(json.dumps({"tracker_to_base": np.eye(4).tolist()}))
+    base = ["experiment", "--rig", "serial:/dev/tacter-no-such-port", "--tracker",
+            "igtl:127.0.0.1:1", "--out", str(tmp_path / "out"), "--registration"]
+    assert "robot: made for 'tacter-3tube'" in _one_line_exit_2(
+        [*base, str(tmp_path / "other.json")], capsys)
+    assert "not a rigid transform" in _one_line_exit_2([*base, str(tmp_path / "shear.json")],
+                                                       capsys)
+    assert "schema" in _one_line_exit_2([*base, str(tmp_path / "raw.json")], capsys)
+    # the good file gets past the registration to the rig (whose port does not exist)
+    assert "no such serial port" in _one_line_exit_2([*base, str(good)], capsys)

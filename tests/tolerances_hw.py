@@ -64,3 +64,7 @@ BENCH_START_S = 20.0
 # max <= 1.5 mm.
 BENCH_CLOSED_LOOP_MEAN_M = 0.5e-3
 BENCH_CLOSED_LOOP_MAX_M = 1.5e-3
+# The same plan through the bench and in process (both registered into the base as mounted)
+# gives mean errors within 0.2 mm (acceptance). Measured 0.03 mm apart on OS-IN-L (0.10 vs
+# 0.07 mm): EM noise and the bench's transport lag are what separates them.
+BENCH_VS_IN_PROCESS_M = 0.2e-3

@@ -39,9 +39,11 @@ def units_hint(values_mm, flag: str) -> str | None:
             f"metres, write {flag} {mm}")
 
 
-def add_rig_args(parser: argparse.ArgumentParser, *, tracker_note: str = "") -> None:
+def add_rig_args(parser: argparse.ArgumentParser, *, tracker_note: str = "",
+                 truth: bool = False) -> None:
     """The options every command that moves the robot shares: ``--rig``, ``--tracker`` (the
-    factory's spec strings, :mod:`hardware.factory`) and ``--registration``."""
+    factory's spec strings, :mod:`hardware.factory`) and ``--registration``; with ``truth``
+    also ``--truth`` (score against the rig emulator's true tip)."""
     parser.add_argument("--rig", default="sim",
                         help="rig: 'sim' (simulated rig with a perturbed true robot, default) "
                              "or 'serial:PORT'")
@@ -51,3 +53,8 @@ def add_rig_args(parser: argparse.ArgumentParser, *, tracker_note: str = "") -> 
     parser.add_argument("--registration", default=None, metavar="REG.json",
                         help="tracker -> robot base registration from 'tacter register' (the "
                              "tracker is then read in the base frame)")
+    if truth:
+        parser.add_argument("--truth", default=None, metavar="igtl:HOST:PORT",
+                            help="diagnostics on 'tacter rig-emulator --tracker-port': score "
+                                 "against its noise-free true tip (TrueTipToTracker, through "
+                                 "the same registration) instead of the tracker")

@@ -17,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "closed on the EM-tracked tip; report final, mean and max tip error "
                        "against the plan (mm).")
     p.add_argument("plan", help="plan file (JSON, from tacter plan)")
-    add_rig_args(p)
+    add_rig_args(p, truth=True)
     p.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None,
                    help="close the loop on the EM tracker (default when a tracker is present)")
     p.add_argument("--open-loop", dest="closed_loop", action="store_false",
@@ -70,7 +70,8 @@ def run(args) -> int:
                    initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
     with rig:
         tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1,
-                               registration=args.registration, robot=robot)
+                               registration=args.registration, robot=robot,
+                               truth=args.truth)
         if tracker is not None:
             tracker.connect()
         try:

@@ -19,8 +19,8 @@ def register(subparsers) -> None:
                    help="sim | ndi[:PORT] | igtl:HOST:PORT (default: sim with --rig sim, ndi "
                         "with a serial rig)")
     p.add_argument("--registration", default=None,
-                   help="JSON file with a 4x4 'tracker_to_base' matrix (m) from your "
-                        "field-generator registration (default identity)")
+                   help="tracker -> robot base registration from 'tacter register' (REG.json); "
+                        "the tracker is read in the base frame (default: identity)")
     p.add_argument("--robot", default=None, help="robot file (default: the shipped TACTER)")
     p.add_argument("--configs", default=None,
                    help="comma-separated configuration names to run (default all)")
@@ -47,8 +47,6 @@ def _progress(line: str) -> None:
 def run(args) -> int:
     import json
     from pathlib import Path
-
-    import numpy as np
 
     from tacter_ctrl.errors import InputError
     from tacter_ctrl.experiments.plots import plot_tip_paths
@@ -78,11 +76,11 @@ def run(args) -> int:
     log = out / "experiment.mcap"
     reg = None
     if args.registration:
-        try:
-            reg = np.array(json.loads(Path(args.registration).read_text())["tracker_to_base"])
-        except (OSError, ValueError, KeyError) as exc:
-            raise InputError(f"--registration {args.registration}: needs a JSON object with "
-                             f"a 4x4 'tracker_to_base' matrix ({exc})") from None
+        from hardware.registration import load_registration
+
+        # the file 'tacter register' writes, as execute/run/teleop read it (another robot's
+        # file and a non-rigid matrix are refused: one line, exit 2)
+        reg = load_registration(args.registration, robot).base_from_tracker
     from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
 
     rig_spec, tracker_spec = check_specs(args.rig, args.tracker or default_tracker_spec(args.rig))

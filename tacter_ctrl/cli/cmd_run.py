@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--target", required=True, help="target NAME or X,Y,Z (mm, anatomy frame)")
     p.add_argument("-o", "--output", default=None, metavar="DIR",
                    help="report folder (default ./tacter_run_<scenario>_<target>)")
-    add_rig_args(p)
+    add_rig_args(p, truth=True)
 
     p.add_argument("--open-loop", action="store_true", help="no tracker, open loop")
     add_planning_args(p)
@@ -74,7 +74,8 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
                    initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
     with rig:
         tracker = make_tracker(tracker_spec, rig, seed=sim_seed + 1,
-                               registration=getattr(args, "registration", None), robot=robot)
+                               registration=getattr(args, "registration", None), robot=robot,
+                               truth=getattr(args, "truth", None))
         if tracker is not None:
             tracker.connect()
         try:
