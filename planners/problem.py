@@ -244,8 +244,10 @@ def compute_goals(env, point: np.ndarray, tol: float) -> GoalSet:
         keep.append(i)
     if not keep:
         worst = float(slack.max()) * 1e3
+        where = checker.describe(Q[int(np.argmax(slack))], env.field)
         reason = (f"blocked: every IK solution for the target collides (best clearance slack "
-                  f"{worst:.2f} mm < {checker.inflate * 1e3:.2f} mm over {len(Q)} solutions)")
+                  f"{worst:.2f} mm < {checker.inflate * 1e3:.2f} mm over {len(Q)} solutions; "
+                  f"the best binds at the {where})")
         return GoalSet(np.zeros((0, 5)), np.zeros(0), np.zeros(0), time.perf_counter() - t0,
                        len(Q), reason)
     keep = np.array(keep)

@@ -44,6 +44,17 @@ SHAFT_OUTSIDE = 25e-3
 SHAFT_STEP = 0.25e-3
 
 
+def _running_argmin(a: np.ndarray) -> np.ndarray:
+    """(n,) index of the minimum of ``a[:i + 1]`` for every i."""
+    out = np.empty(len(a), int)
+    best = 0
+    for i in range(len(a)):
+        if a[i] < a[best]:
+            best = i
+        out[i] = best
+    return out
+
+
 class ShaftProfile:
     """Shaft clearance along the entry line, from the exact field.
 
@@ -66,13 +77,21 @@ class ShaftProfile:
             slack[inside] = np.min([pc.slack for pc in pcs.values()], axis=0)
         self.point_slack = slack
         self.cummin = np.minimum.accumulate(slack)  # min over shaft positions <= x
+        self.argmin = _running_argmin(slack)        # where that minimum is
+        self.points = pts
         self.step = step
+
+    def _index(self, insertion) -> np.ndarray:
+        return np.clip(np.floor((np.asarray(insertion) - self.x[0]) / self.step + 1e-9)
+                       .astype(int), 0, len(self.x) - 1)
 
     def slack(self, insertion: np.ndarray) -> np.ndarray:
         """(k,) shaft slack, m, for base insertions (k,) m."""
-        idx = np.clip(np.floor((np.asarray(insertion) - self.x[0]) / self.step + 1e-9)
-                      .astype(int), 0, len(self.x) - 1)
-        return self.cummin[idx]
+        return self.cummin[self._index(insertion)]
+
+    def binding_point(self, insertion: float) -> np.ndarray:
+        """(3,) anatomy point (m) of the shaft's smallest slack at base insertion (m)."""
+        return self.points[self.argmin[int(self._index(insertion))]]
 
 
 class BodyChecker:
@@ -113,6 +132,38 @@ class BodyChecker:
         slack = np.where(over, -np.inf, slack)
         self.state_checks += k
         return slack, self.fk.to_anatomy(tip_b), nodes, strokes
+
+    def describe(self, q: np.ndarray, field) -> str:
+        """Where configuration ``q`` (5,) is tightest, in words: the body part (shaft, outer,
+        inner, tip), the structure and the point in mm, e.g. ``"shaft at [10.0, -1.2, 10.0]
+        mm: free space 'vestibule' slack -1.47 mm"``.
+
+        Parameters
+        ----------
+        q : (5,) float, planner coordinates
+        field : ClearanceField — names the structure (per-structure distances).
+        """
+        q = np.asarray(q, float).reshape(1, -1)
+        tip_b, strokes, nodes_b = self.fk.evaluate(q)
+        nodes = self.fk.to_anatomy(nodes_b)[0]
+        g = self.grid(nodes) - self.fk.radius
+        i = int(np.argmin(g))
+        shaft = float(self.shaft.slack(q[:, 0])[0])
+        if shaft < g[i]:
+            part, point, radius = "shaft", self.shaft.binding_point(q[0, 0]), self.fk.radius[0]
+        else:
+            part = ("tip" if i == len(g) - 1 else
+                    "inner" if self.fk.radius[i] < self.fk.radius[0] - 1e-9 else "outer")
+            point, radius = nodes[i], self.fk.radius[i]
+        pcs = field.point_clearance(np.asarray(point, float)[None], float(radius))
+        role, pc = min(pcs.items(), key=lambda kv: kv[1].slack[0])
+        words = {"free_space": "free space", "wall": "wall", "critical": "critical"}[role]
+        name = pc.names[int(pc.structure[0])]
+        where = np.round(np.asarray(point) * 1e3, 1).tolist()
+        how = ("outside" if role == "free_space" else "inside") if pc.gap[0] < 0 else \
+            "within the margin of"
+        return (f"{part} at {where} mm {how} {words} {name!r} (slack "
+                f"{pc.slack[0] * 1e3:.2f} mm)")
 
     def valid(self, q: np.ndarray) -> np.ndarray:
         """(k,) bool."""

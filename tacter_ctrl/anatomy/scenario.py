@@ -53,7 +53,7 @@ DERIVED_FROM_KEY = "derived_from"
 
 _TOP_KEYS = {"name", "description", "units", "coordinates", "structures", "entry", "targets",
              "robot", "registration", "label_maps", "landmarks_mm", "clearance_region_mm",
-             "generator", "edits", DERIVED_FROM_KEY}
+             "generator", "edits", "approach", DERIVED_FROM_KEY}
 _STRUCT_KEYS = {"name", "role", "mesh", "label_map", "label", "segment", "margin_mm", "snomed",
                 "color", "space", "description", "units", "registration"}
 _ENTRY_KEYS = {"point_mm", "direction", "roll_reference", "insertion_mm"}
@@ -431,6 +431,11 @@ def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
     structures, applied_edits = _scenario_edits(doc, structures, src)
 
     entry = _entry(doc["entry"], src)
+    if doc.get("approach") is not None:
+        if any(s.name == APPROACH_NAME for s in structures):
+            raise ScenarioError(src, "approach", f"a structure is already called "
+                                f"{APPROACH_NAME!r}: rename it or drop the approach block")
+        structures.append(_approach_structure(doc["approach"], entry, src))
     targets = _targets(doc["targets"], src)
     landmarks = {str(k): _ro(_vec3(v, src, f"landmarks_mm.{k}") * 1e-3)
                  for k, v in top.mapping("landmarks_mm").items()}
@@ -621,6 +626,46 @@ def _make_structure(name, role, margin, verts, faces, origin, sd, src, where) ->
     return Structure(name=name, role=role, margin=margin, vertices=_ro(mesh.vertices),
                      faces=np.array(mesh.faces, dtype=np.int64), source=origin,
                      snomed=str(snomed) if snomed is not None else None, color=color)
+
+
+# ------------------------------------------------------------ approach region (issue 18)
+#: Name of the free-space structure an ``approach:`` block makes.
+APPROACH_NAME = "approach"
+#: Defaults of the approach region, mm: longer than the shaft length the planner checks in
+#: front of the entry (25 mm); reaching 5 mm into the patient so it joins the airway; 5 mm
+#: radius (the 1.97 mm shaft, its 0.5 mm margin and room to roll and tilt).
+APPROACH_DEFAULTS_MM = {"length_mm": 40.0, "depth_mm": 5.0, "radius_mm": 5.0}
+
+
+def _approach_structure(spec: Any, entry: Entry, src: str) -> Structure:
+    """The free space in front of the nostril the shaft occupies (segmentations stop at the
+    skin): a cylinder on the entry line from ``length_mm`` outside the entry point to
+    ``depth_mm`` inside it, of ``radius_mm``; a free-space lumen joined to the airway by the
+    union of free spaces."""
+    import trimesh
+
+    if spec is True:
+        spec = {}
+    f = Fields(src, "approach", spec, (), {"length_mm", "depth_mm", "radius_mm", "margin_mm"},
+               error=ScenarioError)
+    length = f.number("length_mm", APPROACH_DEFAULTS_MM["length_mm"], positive=True,
+                      unit="mm") * 1e-3
+    depth = f.number("depth_mm", APPROACH_DEFAULTS_MM["depth_mm"], nonnegative=True,
+                     unit="mm") * 1e-3
+    radius = f.number("radius_mm", APPROACH_DEFAULTS_MM["radius_mm"], positive=True,
+                      unit="mm") * 1e-3
+    margin = f.number("margin_mm", DEFAULT_MARGIN_MM["free_space"], nonnegative=True,
+                      hi=MAX_MARGIN_MM, unit="mm") * 1e-3
+    if radius <= margin:
+        f.fail("radius_mm", f"{radius * 1e3:g} mm leaves no room inside its {margin * 1e3:g} "
+               "mm margin: give a radius larger than the shaft radius plus the margin")
+    pose = entry.base_pose(0.0, 0.0)
+    pose[:3, 3] = entry.point + entry.direction * (depth - length) / 2
+    mesh = trimesh.creation.cylinder(radius=radius, height=length + depth, sections=48,
+                                     transform=pose)
+    return Structure(name=APPROACH_NAME, role="free_space", margin=margin,
+                     vertices=_ro(mesh.vertices), faces=np.asarray(mesh.faces, np.int64),
+                     source=f"{src}#approach")
 
 
 # ------------------------------------------- per-structure units/registration, label maps
