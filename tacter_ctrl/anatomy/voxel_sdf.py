@@ -99,8 +99,12 @@ class VoxelMask:
     def content_hash(self) -> str:
         """SHA-256 of the mask bits, its shape and the affine: the cache key."""
         h = hashlib.sha256()
-        h.update(repr(tuple(self.mask.shape)).encode())
-        h.update(np.packbits(np.ascontiguousarray(self.mask)).tobytes())
+        m = self.mask
+        # hash the bits in memory order (NIfTI arrays are Fortran-ordered: no 125 MB copy),
+        # with the order in the key so a transposed twin never shares an entry
+        order = "F" if (m.flags.f_contiguous and not m.flags.c_contiguous) else "C"
+        h.update(repr((tuple(m.shape), order)).encode())
+        h.update(np.packbits(m.ravel(order="K" if order == "F" else "C")).tobytes())
         h.update(np.round(np.asarray(self.affine, float) * 1e9).astype("<i8").tobytes())
         return h.hexdigest()
 
