@@ -14,7 +14,10 @@ def nearest_critical(scenario: Scenario, point: np.ndarray) -> tuple[str | None,
 
     best, best_d = None, np.inf
     for s in scenario.with_role("critical"):
-        _, d, _ = trimesh.proximity.closest_point(s.mesh, np.asarray(point, float)[None])
+        if s.is_volume:  # a label map: its voxel staircase (no surface needed)
+            d = np.abs(s.volume.staircase_distance(np.asarray(point, float)[None])[0])
+        else:
+            _, d, _ = trimesh.proximity.closest_point(s.mesh, np.asarray(point, float)[None])
         if d[0] < best_d:
             best, best_d = s.name, float(d[0])
     return best, best_d
@@ -22,11 +25,8 @@ def nearest_critical(scenario: Scenario, point: np.ndarray) -> tuple[str | None,
 
 def in_free_space(scenario: Scenario, point: np.ndarray) -> bool:
     """True when the point lies inside any free-space structure."""
-    from tacter_ctrl.anatomy.sdf import inside_mesh
-
     p = np.asarray(point, float)[None]
-    return any(bool(inside_mesh(s.vertices, s.faces, p)[0])
-               for s in scenario.with_role("free_space"))
+    return any(bool(s.contains(p)[0]) for s in scenario.with_role("free_space"))
 
 
 def summary(scenario: Scenario) -> str:
@@ -41,8 +41,14 @@ def summary(scenario: Scenario) -> str:
     lines.append(f"    {'name':22s} {'role':13s} {'margin':>6s} {'faces':>6s} {'volume mm3':>11s} "
                  f"{'closed':>6s}  bounds mm (min .. max)")
     for s in scenario.structures:
-        m = s.mesh
         lo, hi = np.round(s.bounds * 1e3, 1)
+        if s.is_volume:  # label map: voxels (no surface is made for a summary)
+            vm = s.volume
+            vol = float(vm.mask.sum()) * float(np.prod(vm.spacing)) * 1e9
+            lines.append(f"    {s.name:22s} {s.role:13s} {s.margin * 1e3:6.2f} {'voxel':>6s} "
+                         f"{vol:11.1f} {'voxel':>6s}  {lo.tolist()} .. {hi.tolist()}")
+            continue
+        m = s.mesh
         lines.append(f"    {s.name:22s} {s.role:13s} {s.margin * 1e3:6.2f} {len(s.faces):6d} "
                      f"{abs(m.volume) * 1e9:11.1f} {'yes' if m.is_watertight else 'NO':>6s}  "
                      f"{lo.tolist()} .. {hi.tolist()}")

@@ -30,7 +30,49 @@ def register(subparsers) -> None:
     g.add_argument("--cohort", type=int, metavar="N",
                    help="N literature-sampled phantoms (cohort_00 ...), each with a closed face "
                    "and again with the --sphenoidotomy (default: the standard 12 mm; 0: none)")
+    _register_import(sub)
     p.set_defaults(func=run, _parser=p)
+
+
+def _register_import(sub) -> None:
+    """``scenario import``: a segmentation + Slicer markups -> a scenario folder."""
+    i = sub.add_parser("import", help="make a scenario folder from a .seg.nrrd or a folder of "
+                       "per-structure NIfTI masks (TotalSegmentator) and a .mrk.json")
+    i.add_argument("source", help=".seg.nrrd file or folder of .nii.gz masks")
+    i.add_argument("-o", "--output", required=True, help="scenario folder to create")
+    i.add_argument("--markups", required=True,
+                   help="3D Slicer .mrk.json: the point labelled 'entry' or 'nostril' is the "
+                   "entry, the others are targets")
+    i.add_argument("--name", help="scenario name (default: the folder's name)")
+    i.add_argument("--role", action="append", default=[], metavar="NAME=ROLE",
+                   help="role of a segment (wall, critical, free_space, target_region, skip), "
+                   "overriding the name / SNOMED mapping; repeatable")
+    i.add_argument("--robot", help="robot file to copy in (default: the shipped TACTER)")
+    i.add_argument("--force", action="store_true", help="replace an existing output folder")
+
+
+def _run_import(args) -> int:
+    import sys
+
+    from tacter_ctrl.anatomy.importer import import_scenario
+    from tacter_ctrl.anatomy.scenario import ROLES
+    from tacter_ctrl.errors import InputError
+
+    roles = {}
+    for item in args.role:
+        name, sep, role = item.partition("=")
+        if not sep or role not in (*ROLES, "skip"):
+            raise InputError(f"--role {item!r}: expected NAME=ROLE with ROLE one of "
+                             f"{', '.join((*ROLES, 'skip'))}")
+        roles[name] = role
+    res = import_scenario(args.source, args.output, markups=args.markups, name=args.name,
+                          roles=roles, robot=args.robot, force=args.force)
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    for name, role in res.structures.items():
+        print(f"  {name:32s} {role}")
+    print(res.path)
+    return 0
 
 
 def _resolve(file: str):
@@ -78,6 +120,8 @@ def run(args: argparse.Namespace) -> int:
     if action is None:
         args._parser.print_help()
         return 1
+    if action == "import":
+        return _run_import(args)
     if action == "generate":
         from tacter_ctrl.anatomy.phantom import VARIANTS
         from tacter_ctrl.errors import InputError

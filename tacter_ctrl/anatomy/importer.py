@@ -1,0 +1,335 @@
+"""Import a segmentation as a scenario folder (``tacter scenario import``, issue 18).
+
+Sources:
+
+- a 3D Slicer segmentation (``.seg.nrrd``): segment names and SNOMED CT terms
+  (``SegmentN_Tags: ...TerminologyEntry:...~SCT^code^meaning~...``);
+- a folder of per-structure NIfTI masks as TotalSegmentator writes them
+  (``nasal_cavity_right.nii.gz``, ``internal_carotid_artery_left.nii.gz``, ...).
+
+Names (then SNOMED codes) map to roles (:data:`ROLE_WORDS`; ``roles=`` overrides); the entry
+and targets come from a 3D Slicer markups file (``.mrk.json``, LPS or RAS control points:
+the one labelled ``entry`` or ``nostril`` is the entry, the others are targets). Orientation
+checks (anatomy frame RAS): the nostril must be anterior-inferior of the sella/target, the
+carotids lateral of the midline with the left one on the left; a likely left/right flip or a
+file without orientation in its header gives a warning. The folder (label maps copied in,
+``scenario.yaml``, the robot file) is written next to the destination, checked with
+:func:`~tacter_ctrl.anatomy.scenario.load_scenario` and moved into place in one rename.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tacter_ctrl.anatomy.errors import ScenarioError
+
+__all__ = ["ROLE_WORDS", "SNOMED_ROLES", "ImportResult", "import_scenario", "role_for"]
+
+#: Words in a structure name -> role, tried in this order (first match wins).
+ROLE_WORDS = (
+    ("target_region", ("ostium",)),
+    ("critical", ("carotid", "optic", "chiasm", "pituitary", "basilar", "artery", "nerve",
+                  "vein", "sinus_cavernous", "cavernous", "brainstem", "brain")),
+    ("free_space", ("nasal_cavity", "airway", "nasopharynx", "vestibule", "sphenoid_sinus",
+                    "maxillary_sinus", "ethmoid_air", "air", "lumen")),
+    ("wall", ("septum", "turbinate", "concha", "bone", "skull", "ethmoid", "sphenoid",
+              "vomer", "palate", "mucosa", "wall")),
+)
+#: SNOMED CT concept ids -> role (used when the name says nothing).
+SNOMED_ROLES = {
+    "279549004": "free_space",  # nasal cavity structure
+    "24999009": "free_space",   # sphenoid sinus structure
+    "86117002": "critical",     # internal carotid artery structure
+    "18234004": "critical",     # optic nerve structure
+    "56329008": "critical",     # pituitary gland structure
+    "55233005": "critical",     # optic chiasm structure
+    "59011009": "critical",     # basilar artery structure
+    "54066008": "wall",         # nasal septum structure
+    "6553002": "wall",          # nasal turbinate structure
+}
+_ENTRY_LABELS = ("entry", "nostril", "naris", "columella")
+_SKIP_WORDS = ("skin", "body", "face", "background")
+_SCT = re.compile(r"SCT\^(\d+)\^")
+
+
+@dataclass
+class ImportResult:
+    """What an import wrote.
+
+    Attributes
+    ----------
+    path : Path — the scenario file.
+    structures : dict[str, str] — structure name -> role.
+    skipped : list of str — segments with no role (named in ``warnings``).
+    warnings : list of str — orientation and naming problems, for people.
+    """
+
+    path: Path
+    structures: dict = field(default_factory=dict)
+    skipped: list = field(default_factory=list)
+    warnings: list = field(default_factory=list)
+
+
+def role_for(name: str, snomed: str | None = None) -> str | None:
+    """Role of a structure from its name (words of :data:`ROLE_WORDS`), else its SNOMED CT
+    code; None when neither says (and for skin / body outlines)."""
+    low = name.lower().replace(" ", "_").replace("-", "_")
+    if any(w in low for w in _SKIP_WORDS):
+        return None
+    for role, words in ROLE_WORDS:
+        if any(w in low for w in words):
+            return role
+    return SNOMED_ROLES.get(str(snomed)) if snomed is not None else None
+
+
+def _slug(name: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9_]+", "_", name.strip()).strip("_").lower()
+    return s or "structure"
+
+
+# ----------------------------------------------------------------------------- sources
+@dataclass
+class _Segment:
+    name: str
+    map_name: str
+    value: int
+    layer: int
+    snomed: str | None
+    centroid: np.ndarray   # RAS mm
+
+
+def _nrrd_segments(path: Path, warnings: list) -> tuple[list[_Segment], dict]:
+    import nrrd
+
+    from tacter_ctrl.anatomy import io_volume
+
+    header = nrrd.read_header(str(path))
+    if "space" not in header:
+        warnings.append(f"{path.name}: no 'space' in the NRRD header: orientation assumed "
+                        "LPS; check left/right")
+    vol = io_volume.read_seg_nrrd(path)
+    tags = {}
+    i = 0
+    while f"Segment{i}_Name" in header or f"Segment{i}_ID" in header:
+        name = str(header.get(f"Segment{i}_Name", header.get(f"Segment{i}_ID")))
+        codes = _SCT.findall(str(header.get(f"Segment{i}_Tags", "")))
+        # Slicer's terminology entry: category code first, then the type code
+        tags[name] = codes[1] if len(codes) > 1 else (codes[0] if codes else None)
+        i += 1
+    segs = []
+    for name, (layer, value) in vol.segments.items():
+        c = _centroid_ras(vol.labels[layer] == value, vol.affine, vol.space)
+        segs.append(_Segment(name, "seg", value, layer, tags.get(name), c))
+    return segs, {"seg": path}
+
+
+def _nifti_folder_segments(folder: Path, warnings: list) -> tuple[list[_Segment], dict]:
+    import nibabel as nib
+
+    files = sorted(p for p in folder.iterdir()
+                   if p.name.endswith((".nii.gz", ".nii")) and p.is_file())
+    if not files:
+        raise ScenarioError(str(folder), "", "no .nii / .nii.gz files in the folder: give a "
+                            "TotalSegmentator output folder or a .seg.nrrd file")
+    segs, maps = [], {}
+    for p in files:
+        name = p.name[:-7] if p.name.endswith(".nii.gz") else p.name[:-4]
+        img = nib.load(str(p))
+        q, s = int(img.header["qform_code"]), int(img.header["sform_code"])
+        if q == 0 and s == 0:
+            warnings.append(f"{p.name}: no orientation in the NIfTI header (qform_code and "
+                            "sform_code 0): left/right cannot be trusted")
+        data = np.asarray(img.dataobj)
+        if data.ndim == 4 and data.shape[3] == 1:
+            data = data[..., 0]
+        mask = data > 0
+        if not mask.any():
+            warnings.append(f"{p.name}: empty mask, skipped")
+            continue
+        key = _slug(name)
+        maps[key] = p
+        segs.append(_Segment(name, key, 1, 0, None,
+                             _centroid_ras(mask, np.asarray(img.affine, float), "RAS")))
+    return segs, maps
+
+
+def _centroid_ras(mask: np.ndarray, affine: np.ndarray, space: str) -> np.ndarray:
+    idx = np.argwhere(mask[:: 2, :: 2, :: 2]) * 2.0   # every 8th voxel is plenty
+    c = idx.mean(0) @ affine[:3, :3].T + affine[:3, 3]
+    return c * np.array([-1.0, -1.0, 1.0]) if space == "LPS" else c
+
+
+# ---------------------------------------------------------------------------- markups
+def read_markups(path: str | Path) -> dict[str, np.ndarray]:
+    """Control points of a 3D Slicer markups file (``.mrk.json``): label -> (3,) RAS mm."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+        out = {}
+        for m in doc["markups"]:
+            lps = str(m.get("coordinateSystem", "LPS")).upper() == "LPS"
+            for k, cp in enumerate(m["controlPoints"]):
+                p = np.asarray(cp["position"], float)
+                if p.shape != (3,) or not np.all(np.isfinite(p)):
+                    raise ValueError(f"control point {k} position {cp['position']!r}")
+                out[str(cp.get("label") or f"F-{k + 1}")] = \
+                    p * np.array([-1.0, -1.0, 1.0]) if lps else p
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ScenarioError(str(path), "markups", f"not a 3D Slicer markups file ({exc}): "
+                            "export the points with Slicer's 'Save' as .mrk.json") from exc
+    if not out:
+        raise ScenarioError(str(path), "markups", "no control points")
+    return out
+
+
+# --------------------------------------------------------------------------- checks
+def orientation_warnings(segs: list[_Segment], entry: np.ndarray,
+                         targets: dict[str, np.ndarray]) -> list[str]:
+    """Plausibility of the anatomy frame (RAS): nostril anterior-inferior of the sella (or the
+    first target), carotids lateral with the left one at smaller x."""
+    out = []
+    sella = next((p for k, p in targets.items() if "sella" in k.lower()), None)
+    if sella is None:
+        pit = next((s.centroid for s in segs if "pituitary" in s.name.lower()), None)
+        sella = pit if pit is not None else next(iter(targets.values()), None)
+    if sella is not None:
+        if not (entry[1] > sella[1] and entry[2] < sella[2]):
+            out.append(f"the nostril {np.round(entry, 1).tolist()} mm is not anterior-inferior "
+                       f"of the sella {np.round(sella, 1).tolist()} mm (RAS): the volume may "
+                       "be flipped or its header wrong")
+    left = [s.centroid for s in segs if "carotid" in s.name.lower() and
+            re.search(r"(^|_)(left|l)($|_)", s.name.lower())]
+    right = [s.centroid for s in segs if "carotid" in s.name.lower() and
+             re.search(r"(^|_)(right|r)($|_)", s.name.lower())]
+    if left and right:
+        xl, xr = float(np.mean([c[0] for c in left])), float(np.mean([c[0] for c in right]))
+        if xl > xr:
+            out.append(f"likely left/right flip: the left carotid (x {xl:.1f} mm) lies right "
+                       f"of the right one (x {xr:.1f} mm) in RAS; check the file's header "
+                       "(LPS vs RAS) or the segment names")
+        mid = entry[0]
+        if not (min(xl, xr) < mid < max(xl, xr)):
+            out.append(f"the carotids (x {xl:.1f}, {xr:.1f} mm) are not on both sides of the "
+                       f"nostril (x {mid:.1f} mm)")
+    return out
+
+
+# ---------------------------------------------------------------------------- import
+def import_scenario(source: str | Path, output: str | Path, *, markups: str | Path,
+                    name: str | None = None, roles: dict | None = None,
+                    robot: str | Path | None = None, force: bool = False) -> ImportResult:
+    """Write a scenario folder from a segmentation.
+
+    Parameters
+    ----------
+    source : ``.seg.nrrd`` file or a folder of per-structure NIfTI masks
+    output : folder to create (refused if it exists, unless ``force``)
+    markups : 3D Slicer ``.mrk.json`` with the entry (label ``entry``/``nostril``) and targets
+    name : scenario name (default: the output folder's name)
+    roles : structure name -> role, overriding the name/SNOMED mapping (role ``skip`` drops)
+    robot : robot file (default: the shipped ``scenarios/robots/tacter.yaml``), copied in
+    force : replace an existing output folder
+
+    Returns
+    -------
+    ImportResult
+
+    Raises
+    ------
+    ScenarioError : unreadable input, no free space or no entry, or a scenario that does not
+        load (the output folder is then left untouched).
+    """
+    import yaml
+
+    source, output = Path(source), Path(output)
+    if output.exists() and not force:
+        raise ScenarioError(str(output), "", "output folder exists: choose another or pass "
+                            "--force to replace it")
+    warnings: list[str] = []
+    if source.is_dir():
+        segs, maps = _nifti_folder_segments(source, warnings)
+    elif source.name.lower().endswith(".nrrd"):
+        segs, maps = _nrrd_segments(source, warnings)
+    else:
+        raise ScenarioError(str(source), "", "unsupported source: give a .seg.nrrd file or a "
+                            "folder of per-structure .nii.gz masks")
+    points = read_markups(markups)
+    entry_key = next((k for k in points if k.lower() in _ENTRY_LABELS), next(iter(points)))
+    entry = points.pop(entry_key)
+    if not points:
+        raise ScenarioError(str(markups), "markups", "only an entry point: add at least one "
+                            "target control point (e.g. 'sella')")
+    roles = dict(roles or {})
+    structures, chosen, skipped = [], {}, []
+    for sg in segs:
+        role = roles.get(sg.name, role_for(sg.name, sg.snomed))
+        if role in (None, "skip"):
+            skipped.append(sg.name)
+            continue
+        sname = _slug(sg.name)
+        d = {"name": sname, "role": role, "label_map": sg.map_name, "label": int(sg.value)}
+        if sg.layer:
+            d.pop("label")
+            d["segment"] = sg.name
+        if sg.snomed:
+            d["snomed"] = str(sg.snomed)
+        structures.append(d)
+        chosen[sname] = role
+    if skipped:
+        warnings.append(f"no role for {', '.join(skipped)}: skipped (give --role NAME=ROLE)")
+    if "free_space" not in chosen.values():
+        raise ScenarioError(str(source), "", "no free-space structure (airway, nasal cavity, "
+                            "sinus) among the segments: name one or give --role NAME=free_space")
+    warnings += orientation_warnings(segs, entry, points)
+    first = next(iter(points.values()))
+    direction = first - entry
+    if np.linalg.norm(direction) < 1e-6:
+        raise ScenarioError(str(markups), "markups", "entry and first target coincide")
+    direction = direction / np.linalg.norm(direction)
+    up = np.array([0.0, 0.0, 1.0]) if abs(direction[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    robot_src = Path(robot) if robot is not None else \
+        Path(__file__).resolve().parents[2] / "scenarios" / "robots" / "tacter.yaml"
+    doc = {
+        "name": name or output.name, "units": "mm", "coordinates": "RAS",
+        "description": f"imported from {source.name} by tacter scenario import",
+        "robot": robot_src.name,
+        "label_maps": {k: {"file": f"labels/{Path(p).name}"} for k, p in maps.items()},
+        "structures": structures,
+        "entry": {"point_mm": [round(float(x), 3) for x in entry],
+                  "direction": [round(float(x), 6) for x in direction],
+                  "roll_reference": [float(x) for x in up], "insertion_mm": [0.0, 45.0]},
+        # segmentations stop at the skin: free space for the shaft in front of the nostril
+        "approach": {"length_mm": 40.0, "depth_mm": 5.0, "radius_mm": 5.0},
+        "targets": [{"name": _slug(k), "point_mm": [round(float(x), 3) for x in p]}
+                    for k, p in points.items()],
+    }
+    output.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.", dir=output.parent))
+    try:
+        (tmp / "labels").mkdir()
+        for p in maps.values():
+            shutil.copy2(p, tmp / "labels" / Path(p).name)
+        shutil.copy2(robot_src, tmp / robot_src.name)
+        (tmp / "scenario.yaml").write_text(yaml.safe_dump(doc, sort_keys=False))
+        from tacter_ctrl.anatomy.scenario import load_scenario
+
+        load_scenario(tmp / "scenario.yaml")          # refuse what would not load
+        if output.exists():                           # force: swap, then drop the old one
+            old = output.with_name(f".{output.name}.old")
+            os.replace(output, old)
+            os.replace(tmp, output)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, output)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return ImportResult(output / "scenario.yaml", chosen, skipped, warnings)
