@@ -150,3 +150,33 @@ def test_import_seg_nrrd_with_snomed_terms(tmp_path):
     assert res.structures["segment_1"] == "free_space"        # from SNOMED 279549004
     assert not any("flip" in w for w in res.warnings), res.warnings
     assert main(["scenario", "check", str(res.path)]) == 0
+
+
+def test_ct_air_connected_to_the_nostril_is_the_airway(tmp_path, capsys):
+    import nibabel as nib
+
+    masks = _masks()
+    p = _points()
+    ct = np.full(SHAPE, 40.0, np.float32)                     # soft tissue
+    ct[masks["nasal_cavity_right"] | masks["sphenoid_sinus"]] = -1000.0
+    pocket = np.linalg.norm(p - np.array([-15.0, -20.0, 0.0]), axis=-1) < 3   # sealed air
+    ct[pocket] = -1000.0
+    img = nib.Nifti1Image(ct, AFFINE)
+    img.set_qform(AFFINE, code=1)
+    nib.save(img, str(tmp_path / "ct.nii.gz"))
+    src = tmp_path / "seg"
+    src.mkdir()
+    for n in ("internal_carotid_artery_left", "internal_carotid_artery_right"):
+        nib.save(nib.Nifti1Image(masks[n].astype(np.uint8), AFFINE), str(src / f"{n}.nii.gz"))
+    out = tmp_path / "ct_patient"
+    assert main(["scenario", "import", str(src), "--ct", str(tmp_path / "ct.nii.gz"), "-o",
+                 str(out), "--markups", str(_markups(tmp_path / "m.mrk.json"))]) == 0
+    sc = load_scenario(out / "scenario.yaml")
+    air = sc.structure("airway_ct")
+    assert air.role == "free_space"
+    assert air.contains(np.array([[6e-3, -30e-3, 0.0], [0.0, -60e-3, 6e-3]])).all()
+    assert not air.contains(np.array([[-15e-3, -20e-3, 0.0]]))[0]   # the sealed pocket
+    assert main(["scenario", "import", "--ct", str(tmp_path / "ct.nii.gz"), "-o",
+                 str(tmp_path / "x"), "--hu", "-2000", "--markups",
+                 str(tmp_path / "m.mrk.json")]) == 2
+    assert "not in air below -2000 HU" in capsys.readouterr().err

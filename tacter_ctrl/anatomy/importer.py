@@ -5,7 +5,11 @@ Sources:
 - a 3D Slicer segmentation (``.seg.nrrd``): segment names and SNOMED CT terms
   (``SegmentN_Tags: ...TerminologyEntry:...~SCT^code^meaning~...``);
 - a folder of per-structure NIfTI masks as TotalSegmentator writes them
-  (``nasal_cavity_right.nii.gz``, ``internal_carotid_artery_left.nii.gz``, ...).
+  (``nasal_cavity_right.nii.gz``, ``internal_carotid_artery_left.nii.gz``, ...);
+- plus, optionally, a CT volume (``ct=``, NIfTI in HU): the airway is the air below a HU
+  threshold (default -400 HU) connected to the entry point (6-connected), kept within the
+  other structures' box grown by :data:`CT_AIR_PAD_MM` (the air around the face is not
+  airway: the ``approach`` region stands for it), written as ``labels/airway_ct.nii.gz``.
 
 Names (then SNOMED codes) map to roles (:data:`ROLE_WORDS`; ``roles=`` overrides); the entry
 and targets come from a 3D Slicer markups file (``.mrk.json``, LPS or RAS control points:
@@ -56,6 +60,10 @@ SNOMED_ROLES = {
     "6553002": "wall",          # nasal turbinate structure
 }
 _ENTRY_LABELS = ("entry", "nostril", "naris", "columella")
+#: Default air threshold of a CT import, HU (air -1000, fat -100, mucosa ~ +40).
+CT_AIR_HU = -400.0
+#: Growth of the other structures' box that bounds the CT's airway, mm.
+CT_AIR_PAD_MM = 10.0
 _SKIP_WORDS = ("skin", "body", "face", "background")
 _SCT = re.compile(r"SCT\^(\d+)\^")
 
@@ -161,6 +169,43 @@ def _nifti_folder_segments(folder: Path, warnings: list) -> tuple[list[_Segment]
     return segs, maps
 
 
+def _ct_airway(ct: Path, entry: np.ndarray, segs: list[_Segment], hu: float,
+               out_file: Path, warnings: list) -> _Segment:
+    """The airway of a CT: air below ``hu`` connected to the entry (RAS mm), written as a
+    uint8 NIfTI mask; bounded by the other structures' box grown by CT_AIR_PAD_MM."""
+    import nibabel as nib
+    from scipy import ndimage
+
+    img = nib.load(str(ct))
+    vol = np.asarray(img.dataobj, dtype=np.float32)
+    if vol.ndim != 3:
+        raise ScenarioError(str(ct), "", f"expected a 3-D CT volume, got shape {vol.shape}")
+    aff = np.asarray(img.affine, float)
+    air = vol < hu
+    if segs:
+        cs = np.array([s.centroid for s in segs])
+        lo, hi = cs.min(0) - 40.0 - CT_AIR_PAD_MM, cs.max(0) + 40.0 + CT_AIR_PAD_MM
+        lo = np.minimum(lo, entry - CT_AIR_PAD_MM)
+        hi = np.maximum(hi, entry + CT_AIR_PAD_MM)
+        ijk = np.indices(vol.shape, dtype=np.float32).reshape(3, -1).T
+        w = ijk @ aff[:3, :3].T.astype(np.float32) + aff[:3, 3].astype(np.float32)
+        air &= np.all((w >= lo) & (w <= hi), axis=1).reshape(vol.shape)
+    seed = np.rint(np.linalg.inv(aff)[:3, :3] @ entry + np.linalg.inv(aff)[:3, 3]).astype(int)
+    if np.any(seed < 0) or np.any(seed >= vol.shape) or not air[tuple(seed)]:
+        raise ScenarioError(str(ct), "", f"the entry point {np.round(entry, 1).tolist()} mm is "
+                            f"not in air below {hu:g} HU in the CT: move the markup into the "
+                            "nostril or give --hu")
+    comp, _ = ndimage.label(air)
+    mask = comp == comp[tuple(seed)]
+    out = nib.Nifti1Image(mask.astype(np.uint8), aff)
+    out.set_qform(aff, code=1)
+    out.set_sform(aff, code=1)
+    nib.save(out, str(out_file))
+    warnings.append(f"{ct.name}: airway = {int(mask.sum())} voxels below {hu:g} HU connected "
+                    "to the entry")
+    return _Segment("airway_ct", "airway_ct", 1, 0, None, _centroid_ras(mask, aff, "RAS"))
+
+
 def _centroid_ras(mask: np.ndarray, affine: np.ndarray, space: str) -> np.ndarray:
     idx = np.argwhere(mask[:: 2, :: 2, :: 2]) * 2.0   # every 8th voxel is plenty
     c = idx.mean(0) @ affine[:3, :3].T + affine[:3, 3]
@@ -223,20 +268,23 @@ def orientation_warnings(segs: list[_Segment], entry: np.ndarray,
 
 
 # ---------------------------------------------------------------------------- import
-def import_scenario(source: str | Path, output: str | Path, *, markups: str | Path,
+def import_scenario(source: str | Path | None, output: str | Path, *, markups: str | Path,
                     name: str | None = None, roles: dict | None = None,
-                    robot: str | Path | None = None, force: bool = False) -> ImportResult:
-    """Write a scenario folder from a segmentation.
+                    robot: str | Path | None = None, force: bool = False,
+                    ct: str | Path | None = None, hu: float = CT_AIR_HU) -> ImportResult:
+    """Write a scenario folder from a segmentation and/or a CT volume.
 
     Parameters
     ----------
-    source : ``.seg.nrrd`` file or a folder of per-structure NIfTI masks
+    source : ``.seg.nrrd`` file, a folder of per-structure NIfTI masks, or None (CT only)
     output : folder to create (refused if it exists, unless ``force``)
     markups : 3D Slicer ``.mrk.json`` with the entry (label ``entry``/``nostril``) and targets
     name : scenario name (default: the output folder's name)
     roles : structure name -> role, overriding the name/SNOMED mapping (role ``skip`` drops)
     robot : robot file (default: the shipped ``scenarios/robots/tacter.yaml``), copied in
     force : replace an existing output folder
+    ct : CT volume (NIfTI, HU) whose air connected to the entry becomes the airway
+    hu : air threshold, HU
 
     Returns
     -------
@@ -247,27 +295,17 @@ def import_scenario(source: str | Path, output: str | Path, *, markups: str | Pa
     ScenarioError : unreadable input, no free space or no entry, or a scenario that does not
         load (the output folder is then left untouched).
     """
-    import yaml
+    ct_dir = Path(tempfile.mkdtemp(prefix=".ct-airway.")) if ct is not None else None
+    try:
+        return _import(source, output, markups=markups, name=name, roles=roles, robot=robot,
+                       force=force, ct=ct, hu=hu, ct_dir=ct_dir)
+    finally:
+        if ct_dir is not None:
+            shutil.rmtree(ct_dir, ignore_errors=True)
 
-    source, output = Path(source), Path(output)
-    if output.exists() and not force:
-        raise ScenarioError(str(output), "", "output folder exists: choose another or pass "
-                            "--force to replace it")
-    warnings: list[str] = []
-    if source.is_dir():
-        segs, maps = _nifti_folder_segments(source, warnings)
-    elif source.name.lower().endswith(".nrrd"):
-        segs, maps = _nrrd_segments(source, warnings)
-    else:
-        raise ScenarioError(str(source), "", "unsupported source: give a .seg.nrrd file or a "
-                            "folder of per-structure .nii.gz masks")
-    points = read_markups(markups)
-    entry_key = next((k for k in points if k.lower() in _ENTRY_LABELS), next(iter(points)))
-    entry = points.pop(entry_key)
-    if not points:
-        raise ScenarioError(str(markups), "markups", "only an entry point: add at least one "
-                            "target control point (e.g. 'sella')")
-    roles = dict(roles or {})
+
+def _structures(segs: list[_Segment], roles: dict) -> tuple[list, dict, list]:
+    """Scenario structure entries, name -> role, and the skipped segment names."""
     structures, chosen, skipped = [], {}, []
     for sg in segs:
         role = roles.get(sg.name, role_for(sg.name, sg.snomed))
@@ -283,34 +321,13 @@ def import_scenario(source: str | Path, output: str | Path, *, markups: str | Pa
             d["snomed"] = str(sg.snomed)
         structures.append(d)
         chosen[sname] = role
-    if skipped:
-        warnings.append(f"no role for {', '.join(skipped)}: skipped (give --role NAME=ROLE)")
-    if "free_space" not in chosen.values():
-        raise ScenarioError(str(source), "", "no free-space structure (airway, nasal cavity, "
-                            "sinus) among the segments: name one or give --role NAME=free_space")
-    warnings += orientation_warnings(segs, entry, points)
-    first = next(iter(points.values()))
-    direction = first - entry
-    if np.linalg.norm(direction) < 1e-6:
-        raise ScenarioError(str(markups), "markups", "entry and first target coincide")
-    direction = direction / np.linalg.norm(direction)
-    up = np.array([0.0, 0.0, 1.0]) if abs(direction[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    robot_src = Path(robot) if robot is not None else \
-        Path(__file__).resolve().parents[2] / "scenarios" / "robots" / "tacter.yaml"
-    doc = {
-        "name": name or output.name, "units": "mm", "coordinates": "RAS",
-        "description": f"imported from {source.name} by tacter scenario import",
-        "robot": robot_src.name,
-        "label_maps": {k: {"file": f"labels/{Path(p).name}"} for k, p in maps.items()},
-        "structures": structures,
-        "entry": {"point_mm": [round(float(x), 3) for x in entry],
-                  "direction": [round(float(x), 6) for x in direction],
-                  "roll_reference": [float(x) for x in up], "insertion_mm": [0.0, 45.0]},
-        # segmentations stop at the skin: free space for the shaft in front of the nostril
-        "approach": {"length_mm": 40.0, "depth_mm": 5.0, "radius_mm": 5.0},
-        "targets": [{"name": _slug(k), "point_mm": [round(float(x), 3) for x in p]}
-                    for k, p in points.items()],
-    }
+    return structures, chosen, skipped
+
+
+def _write_folder(doc: dict, maps: dict, robot_src: Path, output: Path) -> None:
+    """Build the folder beside ``output``, load it, rename it into place."""
+    import yaml
+
     output.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.", dir=output.parent))
     try:
@@ -332,4 +349,71 @@ def import_scenario(source: str | Path, output: str | Path, *, markups: str | Pa
     finally:
         if tmp.exists():
             shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _import(source, output, *, markups, name, roles, robot, force, ct, hu,
+            ct_dir) -> ImportResult:
+    """:func:`import_scenario` (``ct_dir``: a temporary folder for the CT airway)."""
+
+    source = Path(source) if source is not None else None
+    output = Path(output)
+    if source is None and ct is None:
+        raise ScenarioError(str(output), "", "nothing to import: give a segmentation and/or "
+                            "a CT volume")
+    if output.exists() and not force:
+        raise ScenarioError(str(output), "", "output folder exists: choose another or pass "
+                            "--force to replace it")
+    warnings: list[str] = []
+    if source is None:
+        segs, maps = [], {}
+    elif source.is_dir():
+        segs, maps = _nifti_folder_segments(source, warnings)
+    elif source.name.lower().endswith(".nrrd"):
+        segs, maps = _nrrd_segments(source, warnings)
+    else:
+        raise ScenarioError(str(source), "", "unsupported source: give a .seg.nrrd file or a "
+                            "folder of per-structure .nii.gz masks")
+    points = read_markups(markups)
+    entry_key = next((k for k in points if k.lower() in _ENTRY_LABELS), next(iter(points)))
+    entry = points.pop(entry_key)
+    if ct is not None:
+        ct_file = ct_dir / "airway_ct.nii.gz"
+        segs = [*segs, _ct_airway(Path(ct), entry, segs, float(hu), ct_file, warnings)]
+        maps = {**maps, "airway_ct": ct_file}
+        roles = {"airway_ct": "free_space", **dict(roles or {})}
+    if not points:
+        raise ScenarioError(str(markups), "markups", "only an entry point: add at least one "
+                            "target control point (e.g. 'sella')")
+    structures, chosen, skipped = _structures(segs, dict(roles or {}))
+    if skipped:
+        warnings.append(f"no role for {', '.join(skipped)}: skipped (give --role NAME=ROLE)")
+    if "free_space" not in chosen.values():
+        raise ScenarioError(str(source), "", "no free-space structure (airway, nasal cavity, "
+                            "sinus) among the segments: name one or give --role NAME=free_space")
+    warnings += orientation_warnings(segs, entry, points)
+    first = next(iter(points.values()))
+    direction = first - entry
+    if np.linalg.norm(direction) < 1e-6:
+        raise ScenarioError(str(markups), "markups", "entry and first target coincide")
+    direction = direction / np.linalg.norm(direction)
+    up = np.array([0.0, 0.0, 1.0]) if abs(direction[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    robot_src = Path(robot) if robot is not None else \
+        Path(__file__).resolve().parents[2] / "scenarios" / "robots" / "tacter.yaml"
+    doc = {
+        "name": name or output.name, "units": "mm", "coordinates": "RAS",
+        "description": "imported from "
+                       + " and ".join(str(Path(p).name) for p in (source, ct) if p is not None)
+                       + " by tacter scenario import",
+        "robot": robot_src.name,
+        "label_maps": {k: {"file": f"labels/{Path(p).name}"} for k, p in maps.items()},
+        "structures": structures,
+        "entry": {"point_mm": [round(float(x), 3) for x in entry],
+                  "direction": [round(float(x), 6) for x in direction],
+                  "roll_reference": [float(x) for x in up], "insertion_mm": [0.0, 45.0]},
+        # segmentations stop at the skin: free space for the shaft in front of the nostril
+        "approach": {"length_mm": 40.0, "depth_mm": 5.0, "radius_mm": 5.0},
+        "targets": [{"name": _slug(k), "point_mm": [round(float(x), 3) for x in p]}
+                    for k, p in points.items()],
+    }
+    _write_folder(doc, maps, robot_src, output)
     return ImportResult(output / "scenario.yaml", chosen, skipped, warnings)

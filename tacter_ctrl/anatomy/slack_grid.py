@@ -49,16 +49,9 @@ class SlackGrid(RegularGrid):
             sat = (-band if s.positive_inside else band) - s.margin
             vals = np.full(dims, sat, np.float32)
             if g is not None:
-                sl = []
-                for a in range(3):
-                    i0 = int(np.ceil((g.origin[a] - self.origin[a]) / spacing - 1e-9))
-                    i1 = int(np.floor((g.upper[a] - self.origin[a]) / spacing + 1e-9))
-                    sl.append(slice(max(i0, 0), min(i1, dims[a] - 1) + 1))
-                sub = np.meshgrid(axes[0][sl[0]], axes[1][sl[1]], axes[2][sl[2]], indexing="ij")
-                pts = np.stack([c.ravel() for c in sub], 1)
-                if len(pts):
-                    d = g.interpolate(pts).reshape(sub[0].shape)
-                    vals[sl[0], sl[1], sl[2]] = d - s.margin
+                sl, d = self._resample(g, dims)
+                if d is not None:
+                    vals[sl] = d - s.margin
             if s.role == "free_space":
                 have_free = True
                 np.maximum(free, vals, out=free)
@@ -79,17 +72,31 @@ class SlackGrid(RegularGrid):
             return
         margin = max(s.margin for s in field.scenario.with_role("free_space"))
         for g in lifts:
-            sl = []
-            for a in range(3):
-                i0 = int(np.ceil((g.origin[a] - self.origin[a]) / self.spacing - 1e-9))
-                i1 = int(np.floor((g.upper[a] - self.origin[a]) / self.spacing + 1e-9))
-                sl.append(slice(max(i0, 0), min(i1, dims[a] - 1) + 1))
-            sub = np.meshgrid(axes[0][sl[0]], axes[1][sl[1]], axes[2][sl[2]], indexing="ij")
-            pts = np.stack([c.ravel() for c in sub], 1)
-            if len(pts):
-                lv = g.interpolate(pts).reshape(sub[0].shape) - margin
-                view = free[sl[0], sl[1], sl[2]]
-                np.maximum(view, lv.astype(np.float32), out=view)
+            sl, lv = self._resample(g, dims)
+            if lv is not None:
+                view = free[sl]
+                np.maximum(view, lv - np.float32(margin), out=view)
+
+    def _resample(self, g, dims) -> tuple[tuple, np.ndarray | None]:
+        """This grid's nodes inside grid ``g``'s box (a slice tuple) and ``g``'s trilinear
+        values there (float32; ``scipy.ndimage.affine_transform``: both lattices are axis
+        aligned, so no coordinate arrays), or None when none is inside."""
+        from scipy import ndimage
+
+        sl = []
+        for a in range(3):
+            i0 = int(np.ceil((g.origin[a] - self.origin[a]) / self.spacing - 1e-9))
+            i1 = int(np.floor((g.upper[a] - self.origin[a]) / self.spacing + 1e-9))
+            sl.append(slice(max(i0, 0), min(i1, dims[a] - 1) + 1))
+        out_shape = tuple(max(x.stop - x.start, 0) for x in sl)
+        if min(out_shape) <= 0:
+            return tuple(sl), None
+        first = self.origin + self.spacing * np.array([x.start for x in sl])
+        vals = ndimage.affine_transform(
+            np.asarray(g.values), np.full(3, self.spacing / g.spacing),
+            offset=(first - g.origin) / g.spacing, output_shape=out_shape, output=np.float32,
+            order=1, mode="nearest", prefilter=False)
+        return tuple(sl), vals
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """(n,) slack (m, radius not subtracted) at anatomy points (n, 3); outside: -band."""

@@ -38,7 +38,8 @@ def _register_import(sub) -> None:
     """``scenario import``: a segmentation + Slicer markups -> a scenario folder."""
     i = sub.add_parser("import", help="make a scenario folder from a .seg.nrrd or a folder of "
                        "per-structure NIfTI masks (TotalSegmentator) and a .mrk.json")
-    i.add_argument("source", help=".seg.nrrd file or folder of .nii.gz masks")
+    i.add_argument("source", nargs="?", help=".seg.nrrd file or folder of .nii.gz masks "
+                   "(optional with --ct)")
     i.add_argument("-o", "--output", required=True, help="scenario folder to create")
     i.add_argument("--markups", required=True,
                    help="3D Slicer .mrk.json: the point labelled 'entry' or 'nostril' is the "
@@ -49,6 +50,10 @@ def _register_import(sub) -> None:
                    "overriding the name / SNOMED mapping; repeatable")
     i.add_argument("--robot", help="robot file to copy in (default: the shipped TACTER)")
     i.add_argument("--force", action="store_true", help="replace an existing output folder")
+    i.add_argument("--ct", help="CT volume (NIfTI, HU): its air connected to the entry is the "
+                   "airway")
+    i.add_argument("--hu", type=float, default=-400.0,
+                   help="air threshold of --ct, HU (default -400)")
 
 
 def _run_import(args) -> int:
@@ -66,7 +71,8 @@ def _run_import(args) -> int:
                              f"{', '.join((*ROLES, 'skip'))}")
         roles[name] = role
     res = import_scenario(args.source, args.output, markups=args.markups, name=args.name,
-                          roles=roles, robot=args.robot, force=args.force)
+                          roles=roles, robot=args.robot, force=args.force, ct=args.ct,
+                          hu=args.hu)
     for w in res.warnings:
         print(f"warning: {w}", file=sys.stderr)
     for name, role in res.structures.items():
