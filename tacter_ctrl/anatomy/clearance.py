@@ -148,6 +148,8 @@ class ClearanceField:
         self.grids = grids
         #: union-of-lumens lower bounds where lumens overlap (:func:`union_lifts`)
         self.lifts = tuple(lifts)
+        #: time spent building (or loading) the lifts, s
+        self.union_seconds = 0.0
         self.band = band
         self.spacing = spacing
         self.build_seconds = build_seconds or {}
@@ -187,9 +189,9 @@ class ClearanceField:
             grids[s.name] = grid
         t0 = time.perf_counter()
         lifts = union_lifts(scenario, grids, spacing=spacing, band=band, cache=cache)
-        if lifts:
-            secs["free_space union"] = time.perf_counter() - t0
-        return cls(scenario, grids, band, spacing, secs, hits, lifts)
+        out = cls(scenario, grids, band, spacing, secs, hits, lifts)
+        out.union_seconds = time.perf_counter() - t0
+        return out
 
     @staticmethod
     def grid_boxes(scenario: Scenario, *, spacing: float = DEFAULT_SPACING,
