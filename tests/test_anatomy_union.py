@@ -50,15 +50,48 @@ def test_union_distance_in_a_shallow_overlap(tmp_path):
     best_lumen = max(field.distance(s.name, p)[0] for s in sc.with_role("free_space"))
     assert best_lumen < 0.6e-3                      # each box alone: its end face is near
     d, _ = field.role_distance("free_space", p)
-    # the union's wall is the boxes' side, 4 mm away (lower bound: less a cell diagonal)
-    assert 0.0 <= 4e-3 - d[0] <= 0.87 * field.spacing + 1e-6
+    # the union's wall is the boxes' side, 4 mm away; the lift is a lower bound, short by at
+    # most the inside threshold plus the offset (three half cell diagonals)
+    from tacter_ctrl.anatomy.clearance import UNION_INSIDE_SPACINGS, UNION_LIFT_SPACINGS
+
+    short = (UNION_INSIDE_SPACINGS + UNION_LIFT_SPACINGS) * field.spacing
+    assert 0.0 <= 4e-3 - d[0] <= short + 1e-6
     pc = field.point_clearance(p, OUTER_RADIUS)["free_space"]
-    assert pc.slack[0] > 1.2e-3
+    assert pc.slack[0] > 0.5e-3
     assert best_lumen - OUTER_RADIUS - 0.5e-3 < 0      # the max of the lumens would block
     # outside both boxes the union's distance is the nearer box's (lifts never apply there)
     q = np.array([[10e-3, -20e-3, 16e-3]])
     d, _ = field.role_distance("free_space", q)
     assert abs(d[0] + 2e-3) <= 0.87 * field.spacing
+
+
+def test_lift_never_opens_tissue_thinner_than_a_cell(tmp_path):
+    """Two lumens 0.1 mm apart (a membrane thinner than the 0.25 mm grid) whose boxes
+    overlap: the lift must not see through the membrane."""
+    folder = tmp_path / "m"
+    folder.mkdir()
+    # a: y > -20.05 mm, b: y < -20.15 mm; their grid boxes (the lumens plus 2 mm) overlap
+    for name, (lo, hi) in {"a": ((6, -20.05, 6), (14, 10, 14)),
+                           "b": ((6, -45, 6), (14, -20.15, 14))}.items():
+        v, f = box_mesh(lo, hi)
+        write_mesh(folder / f"{name}.stl", v, f)
+    doc = yaml.safe_load(_two_boxes(tmp_path / "s", 1.0).read_text())
+    doc["structures"] = [{"name": "a", "role": "free_space", "mesh": "a.stl"},
+                         {"name": "b", "role": "free_space", "mesh": "b.stl"}]
+    doc.pop("robot")
+    (folder / "scenario.yaml").write_text(yaml.safe_dump(doc))
+    sc = load_scenario(folder / "scenario.yaml")
+    field = ClearanceField.build(sc, cache=False)
+    assert field.lifts
+    ys = np.linspace(-20.3e-3, -19.9e-3, 41)
+    p = np.stack([np.full_like(ys, 10e-3), ys, np.full_like(ys, 10e-3)], 1)
+    d, _ = field.role_distance("free_space", p)
+    # in the membrane (-20.15 .. -20.05 mm) the union's distance is <= 0 (outside both)
+    membrane = (ys > -20.15e-3) & (ys < -20.05e-3)
+    assert np.all(d[membrane] <= 1e-6), d[membrane]
+    # everywhere the lift is a lower bound: no more than the true distance to the membrane
+    true = np.maximum(ys + 20.05e-3, -20.15e-3 - ys)
+    assert np.all(d <= np.maximum(true, 0) + 0.87 * field.spacing + 1e-6)
 
 
 def test_union_of_two_boxes_overlapping_by_1mm_plans_through(tmp_path):

@@ -384,10 +384,16 @@ def lift_union(gap: np.ndarray, slack: np.ndarray, lift_gap: np.ndarray,
     return np.where(up, lift_gap, gap), np.where(up, lift_gap - margin, slack)
 
 
-#: Lower-bound offset of the union's lattice transform, in grid spacings: the nearest
-#: outside node is no farther than the boundary plus half a cell diagonal.
+#: Lower-bound offset of the union's lattice transform, in grid spacings: the nearest node
+#: marked outside is no farther than the boundary plus half a cell diagonal.
 UNION_LIFT_SPACINGS = 0.8660254037844386
-UNION_VERSION = 1
+#: A lattice node counts as inside the union only when some lumen's resampled distance
+#: exceeds this (grid spacings): twice half a cell diagonal, one for the trilinear error of
+#: the resampled value and one for the distance to the nearest node. Every point outside the
+#: union (however thin the tissue there) then has a node marked outside within half a cell
+#: diagonal, so the lift stays a lower bound of the union's distance.
+UNION_INSIDE_SPACINGS = 2 * UNION_LIFT_SPACINGS
+UNION_VERSION = 2
 
 
 def union_lifts(scenario: Scenario, grids: dict, *, spacing: float, band: float,
@@ -395,11 +401,12 @@ def union_lifts(scenario: Scenario, grids: dict, *, spacing: float, band: float,
     """Lower bounds of the free-space union's distance where lumens overlap.
 
     For every pair of lumens whose grid boxes overlap, over that overlap plus the band: the
-    union's inside nodes (any lumen's grid value > 0) on the grid lattice, their Euclidean
-    distance transform to the nearest outside node (nodes beyond the context box count as
-    outside: conservative), less :data:`UNION_LIFT_SPACINGS` spacings, clipped at the band.
-    That never exceeds the union's true distance (for walls thicker than a cell), and exceeds
-    the max of the lumens' distances where one lumen's wall is inside another. Cached like
+    union's inside nodes (some lumen's grid value > :data:`UNION_INSIDE_SPACINGS` spacings) on
+    the grid lattice, their Euclidean distance transform to the nearest other node (nodes
+    beyond the context box count as outside: conservative), less
+    :data:`UNION_LIFT_SPACINGS` spacings, clipped at the band. That never exceeds the union's
+    true distance (also across tissue thinner than a cell: see UNION_INSIDE_SPACINGS), and
+    exceeds the max of the lumens' distances where one lumen's wall is inside another. Cached like
     the structure grids (key: the lumens' content hashes and the box).
 
     Returns
@@ -456,7 +463,7 @@ def _union_lift(lumens, grids, core_lo, core_hi, region, spacing, band) -> Dista
         vals = ndimage.affine_transform(g.values, np.ones(3), offset=(c_origin - g.origin)
                                         / spacing, output_shape=dims, output=np.float32,
                                         order=1, mode="constant", cval=-band, prefilter=False)
-        inside |= vals > 0.0
+        inside |= vals > UNION_INSIDE_SPACINGS * spacing
     e = _edt(np.pad(inside, 1), np.full(3, spacing))[1:-1, 1:-1, 1:-1]
     core = e[off[0]:off[0] + shape[0], off[1]:off[1] + shape[1], off[2]:off[2] + shape[2]]
     vals = np.where(core > 0, core - UNION_LIFT_SPACINGS * spacing, -band)
