@@ -41,7 +41,8 @@ def test_approach_block_makes_a_lumen_on_the_entry_line(tmp_path):
     ap = sc.structure("approach")
     assert ap.role == "free_space"
     lo, hi = ap.bounds * 1e3
-    np.testing.assert_allclose([lo[1], hi[1]], [-5, 29], atol=1e-6)   # -1 - 4 .. -1 + 30
+    # -1 - 4 .. -1 + 30 mm, to the voxel cubes of the region (0.2 mm)
+    np.testing.assert_allclose([lo[1], hi[1]], [-5, 29], atol=0.2 + 1e-9)
     assert ap.contains(np.array([[10e-3, 20e-3, 10e-3]]))[0]
     assert not ap.contains(np.array([[10e-3, 20e-3, 14.5e-3]]))[0]
     assert sc.clearance_region[1][1] >= 29e-3      # the default region covers it
