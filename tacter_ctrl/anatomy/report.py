@@ -14,7 +14,10 @@ def nearest_critical(scenario: Scenario, point: np.ndarray) -> tuple[str | None,
 
     best, best_d = None, np.inf
     for s in scenario.with_role("critical"):
-        _, d, _ = trimesh.proximity.closest_point(s.mesh, np.asarray(point, float)[None])
+        if s.is_volume:  # a label map: its voxel staircase (no surface needed)
+            d = np.abs(s.volume.staircase_distance(np.asarray(point, float)[None])[0])
+        else:
+            _, d, _ = trimesh.proximity.closest_point(s.mesh, np.asarray(point, float)[None])
         if d[0] < best_d:
             best, best_d = s.name, float(d[0])
     return best, best_d
@@ -22,11 +25,8 @@ def nearest_critical(scenario: Scenario, point: np.ndarray) -> tuple[str | None,
 
 def in_free_space(scenario: Scenario, point: np.ndarray) -> bool:
     """True when the point lies inside any free-space structure."""
-    from tacter_ctrl.anatomy.sdf import inside_mesh
-
     p = np.asarray(point, float)[None]
-    return any(bool(inside_mesh(s.vertices, s.faces, p)[0])
-               for s in scenario.with_role("free_space"))
+    return any(bool(s.contains(p)[0]) for s in scenario.with_role("free_space"))
 
 
 def summary_data(scenario: Scenario) -> dict:
@@ -38,12 +38,19 @@ def summary_data(scenario: Scenario) -> dict:
                  "bounds_mm": np.round(scenario.bounds * 1e3, 3).tolist(), "structures": [],
                  "entry": None, "targets": []}
     for s in scenario.structures:
-        m = s.mesh
-        out["structures"].append({
-            "name": s.name, "role": s.role, "margin_mm": round(s.margin * 1e3, 6),
-            "faces": len(s.faces), "volume_mm3": round(abs(m.volume) * 1e9, 3),
-            "watertight": bool(m.is_watertight),
-            "bounds_mm": np.round(s.bounds * 1e3, 3).tolist()})
+        row = {"name": s.name, "role": s.role, "margin_mm": round(s.margin * 1e3, 6),
+               "kind": "voxels" if s.is_volume else "mesh",
+               "bounds_mm": np.round(s.bounds * 1e3, 3).tolist()}
+        if s.is_volume:  # label map: voxels (no surface is made for a summary)
+            vm = s.volume
+            row.update(faces=None, watertight=None, voxels=int(vm.mask.sum()),
+                       volume_mm3=round(float(vm.mask.sum()) * float(np.prod(vm.spacing)) * 1e9,
+                                        3))
+        else:
+            m = s.mesh
+            row.update(faces=len(s.faces), volume_mm3=round(abs(m.volume) * 1e9, 3),
+                       watertight=bool(m.is_watertight))
+        out["structures"].append(row)
     if e is not None:
         out["entry"] = {"point_mm": np.round(e.point * 1e3, 3).tolist(),
                         "direction": np.round(e.direction, 6).tolist(),
@@ -77,8 +84,10 @@ def summary(scenario: Scenario) -> str:
                  f"{'closed':>6s}  bounds mm (min .. max)")
     for s in d["structures"]:
         lo, hi = np.round(np.asarray(s["bounds_mm"]), 1)
-        lines.append(f"    {s['name']:22s} {s['role']:13s} {s['margin_mm']:6.2f} {s['faces']:6d} "
-                     f"{s['volume_mm3']:11.1f} {'yes' if s['watertight'] else 'NO':>6s}  "
+        faces, closed = ((f"{s['faces']:6d}", "yes" if s["watertight"] else "NO")
+                         if s["kind"] == "mesh" else ("voxel", "voxel"))
+        lines.append(f"    {s['name']:22s} {s['role']:13s} {s['margin_mm']:6.2f} {faces:>6s} "
+                     f"{s['volume_mm3']:11.1f} {closed:>6s}  "
                      f"{lo.tolist()} .. {hi.tolist()}")
     e = d["entry"]
     if e is not None:
