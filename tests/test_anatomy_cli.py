@@ -17,7 +17,7 @@ def test_check_shipped_prints_summary(capsys):
 
 def test_show_writes_pngs_and_3d(tmp_path):
     assert main(["scenario", "show", "narrow", "-o", str(tmp_path)]) == 0
-    for name in ("axial.png", "sagittal.png", "scene.glb", "scene.html"):
+    for name in ("axial.png", "sagittal.png", "slices.png", "scene.glb", "scene.html"):
         f = tmp_path / name
         assert f.is_file() and f.stat().st_size > 1000, name
     assert (tmp_path / "axial.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -235,3 +235,38 @@ def test_closed_face_acceptance(tmp_path, sdf_cache):
         lo, hi = (lo, mid) if works(mid) else (mid, hi)
     assert hi - OPENING_SEARCH_MM - 0.5 <= sug.diameter_mm <= hi + OPENING_SEARCH_MM, \
         (sug.diameter_mm, lo, hi, [t.__dict__ for t in sug.trials])
+
+
+def test_slices_show_bone_edits_and_projected_targets(tmp_path):
+    """A coronal slice through the opened plate: bone outside the airway, the wall around the
+    disc and not inside it, the edit outlined, the target labelled with its distance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tacter_ctrl.anatomy.palette import BONE, EDIT, hex_rgb, role_rgb
+    from tacter_ctrl.anatomy.views import draw_slice, draw_targets, slice_positions
+
+    sc = load_scenario(_scene(tmp_path, [_opening(10.0)]))
+    fig, ax = plt.subplots()
+    y = -30.6e-3  # in the plate
+    i, j = draw_slice(ax, sc, 1, y, lo=np.array([-20e-3, -20e-3]),
+                      hi=np.array([20e-3, 20e-3]), pixel=0.5e-3, bone=True)
+    draw_targets(ax, sc, 1, y, i, j)
+    img = ax.images[0].get_array()[..., :3]
+    px = {name: img[int(round((z + 20) / 0.5)), int(round((x + 20) / 0.5))]
+          for name, (x, z) in {"disc": (0, 0), "plate": (12, 0), "outside": (18, 18)}.items()}
+    wall = np.array(role_rgb("wall"))
+    assert np.abs(px["plate"] - (0.05 * np.array(hex_rgb(BONE)) / 255 + 0.95 * wall)).max() < 0.02
+    assert np.abs(px["outside"] - np.array(hex_rgb(BONE)) / 255).max() < 1e-6  # no lumen
+    assert np.abs(px["disc"] - wall).max() > 0.2  # opened: air, not bone
+    labels = [h.get_label() for h in ax._tacter_role_handles]
+    assert "virtual surgery (edits)" in labels and "tissue / bone (outside the airway)" in labels
+    assert any(c.get_edgecolor()[0][:3] == pytest.approx(np.array(hex_rgb(EDIT)) / 255)
+               for c in ax.collections if hasattr(c, "get_edgecolor") and len(c.get_edgecolor()))
+    texts = [t.get_text() for t in ax.texts]
+    assert "sinus (-9.4 mm y)" in texts, texts  # target at y = -40 mm, slice at -30.6
+    plt.close(fig)
+    pos = slice_positions(sc)
+    assert [len(pos[a]) for a in range(3)] == [3, 3, 3]

@@ -218,7 +218,7 @@ def test_cohort_of_twenty_samples_the_literature(tmp_path):
     a, b = build_phantom(prms[5], 5), build_phantom(opened, 5)
     for (na, _, ma, _), (nb, _, mb, _) in zip(a.structures, b.structures, strict=True):
         assert na == nb and np.array_equal(ma.vertices, mb.vertices)
-    for i in (0, 7, 13, 19):
+    for i in (0, 13):  # a straight and a deviated septum (all 20: the cohort study)
         sc = load_scenario(write_phantom(tmp_path, params=prms[i], seed=i))
         col = sc.landmarks["columella"]
         d_face = np.linalg.norm(sc.landmarks["ostium_center"] - col) * 1e3

@@ -20,6 +20,10 @@ TARGET = "#d4009b"
 ENTRY = "#000000"
 #: Margin lines in clearance plots.
 MARGIN = "#e34a33"
+#: Tissue and bone outside the airway in slices (everything not inside a free-space lumen).
+BONE = "#f3e6cf"
+#: Regions changed by virtual surgery (scenario edits), outlines and 3D meshes.
+EDIT = "#009e9e"
 
 
 def role_color(role: str) -> str:
@@ -38,5 +42,5 @@ def role_rgb(role: str) -> tuple[float, float, float]:
     return tuple(x / 255.0 for x in hex_rgb(role_color(role)))
 
 
-__all__ = ["ENTRY", "EXECUTED_TIP", "MARGIN", "OTHER", "PLANNED_TIP", "ROBOT", "ROLE_COLORS",
-           "TARGET", "hex_rgb", "role_color", "role_rgb"]
+__all__ = ["BONE", "EDIT", "ENTRY", "EXECUTED_TIP", "MARGIN", "OTHER", "PLANNED_TIP", "ROBOT",
+           "ROLE_COLORS", "TARGET", "hex_rgb", "role_color", "role_rgb"]

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tacter_ctrl.anatomy.palette import ENTRY, TARGET, role_color
+from tacter_ctrl.anatomy.palette import EDIT, ENTRY, TARGET, role_color
 from tacter_ctrl.anatomy.scenario import Scenario
 
 #: Mesh opacity per role (free space faint so the corridor's walls show through it).
@@ -111,7 +111,8 @@ def marker_trace(points_mm, color: str, name: str, text=None, size: float = 6,
 
 def scene_figure(scenario: Scenario, title: str, roles=None):
     """A plotly Figure of a scenario: one mesh per structure (colour and opacity by role,
-    one legend entry per role), the entry point and direction, the targets.
+    one legend entry per role), the regions of its virtual surgery (edits, teal), the entry
+    point and direction, the targets.
 
     Parameters
     ----------
@@ -130,6 +131,12 @@ def scene_figure(scenario: Scenario, title: str, roles=None):
                                  legendgroup=s.role, showlegend=s.role not in shown,
                                  hover=f"{s.name} ({s.role})"))
         shown.add(s.role)
+    for k, a in enumerate(getattr(scenario, "edits", ())):
+        if a.region_vertices is None:
+            continue
+        fig.add_trace(mesh_trace(a.region_vertices * 1e3, a.region_faces, EDIT,
+                                 "virtual surgery (edits)", 0.35, legendgroup="edits",
+                                 showlegend=k == 0, hover=a.label))
     e = scenario.entry
     if e is not None:
         p = e.point * 1e3

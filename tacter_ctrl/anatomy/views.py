@@ -3,8 +3,11 @@ interactive 3D view (plotly HTML).
 
 ``write_views`` writes ``sagittal.png`` (through the working corridor: the entry and the
 first target), ``coronal.png`` and ``axial.png`` (through the middle turbinate: septum, any
-septal deviation and the turbinates in section), ``scene.glb`` (trimesh scene, mm) and
-``scene.html`` (plotly, JavaScript embedded, camera looking down the nasal corridor).
+septal deviation and the turbinates in section), ``slices.png`` (three slices per axis:
+:func:`slice_positions`), ``scene.glb`` (trimesh scene, mm) and ``scene.html`` (plotly,
+JavaScript embedded, camera looking down the nasal corridor). Slices paint tissue and bone
+outside the airway, outline the scenario's virtual surgery (edits) dashed, and project the
+targets with their signed distance from the plane (filled when on it).
 
 Slices are *filled*: every structure's cross-section is painted in its role colour
 (:mod:`tacter_ctrl.anatomy.palette`; free space first, then walls, targets and critical
@@ -20,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from tacter_ctrl.anatomy.io_mesh import atomic_write_bytes
-from tacter_ctrl.anatomy.palette import ENTRY, TARGET, role_color, role_rgb
+from tacter_ctrl.anatomy.palette import BONE, EDIT, ENTRY, TARGET, hex_rgb, role_color, role_rgb
 from tacter_ctrl.anatomy.scenario import Scenario
 from tacter_ctrl.anatomy.view3d import DIRECTIONS
 
@@ -39,8 +42,25 @@ def axis_label(scenario: Scenario, a: int) -> str:
     return f"{'xyz'[a]} (mm) \u2192 {d[a]}"
 
 
+def _mask(vertices, faces, bounds, P, axis, value, shape):
+    """(h, w) bool: pixels P (n, 3) inside a closed mesh (bounding-box pre-filter)."""
+    from tacter_ctrl.anatomy.sdf import inside_mesh
+
+    sb = np.asarray(bounds, float)
+    if not (sb[0, axis] <= value <= sb[1, axis]):
+        return None
+    near = np.all((P >= sb[0] - 1e-9) & (P <= sb[1] + 1e-9), axis=1)
+    if not near.any():
+        return None
+    inside = np.zeros(len(P), bool)
+    inside[near] = inside_mesh(vertices, faces, P[near])
+    m = inside.reshape(shape)
+    return m if m.any() else None
+
+
 def draw_slice(ax, scenario: Scenario, axis: int, value: float, lo=None, hi=None,
-               pixel: float = SLICE_PIXEL, labels: bool = True) -> tuple[int, int]:
+               pixel: float = SLICE_PIXEL, labels: bool = True, *, bone: bool = False,
+               edits: bool = True) -> tuple[int, int]:
     """Paint the structures' cross-sections with the plane ``coordinate[axis] = value`` (m)
     into a matplotlib axes, in mm, filled by role colour with outlines.
 
@@ -54,14 +74,18 @@ def draw_slice(ax, scenario: Scenario, axis: int, value: float, lo=None, hi=None
         scenario's bounds).
     pixel : float, m
     labels : bool — write structure names at their sections.
+    bone : bool — paint everything outside the free-space lumens as tissue and bone
+        (:data:`~tacter_ctrl.anatomy.palette.BONE`), as a CT shows it: the airway is then the
+        only light region and a closed wall between two lumens shows as bone.
+    edits : bool — outline the regions changed by the scenario's virtual surgery (dashed,
+        :data:`~tacter_ctrl.anatomy.palette.EDIT`).
 
     Returns
     -------
     (i, j) : the anatomy axes drawn horizontally and vertically.
     """
+    from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
-
-    from tacter_ctrl.anatomy.sdf import inside_mesh
 
     keep = [a for a in range(3) if a != axis]
     b = np.asarray(scenario.bounds, float)
@@ -72,6 +96,7 @@ def draw_slice(ax, scenario: Scenario, axis: int, value: float, lo=None, hi=None
     U, V = np.meshgrid(u, v)
     P = np.empty((U.size, 3))
     P[:, keep[0]], P[:, keep[1]], P[:, axis] = U.ravel(), V.ravel(), value
+    shape = (len(v), len(u))
     rgba = np.ones((len(v), len(u), 4))
     present = []
     extent = (lo[0] * 1e3, u[-1] * 1e3, lo[1] * 1e3, v[-1] * 1e3)
@@ -79,21 +104,19 @@ def draw_slice(ax, scenario: Scenario, axis: int, value: float, lo=None, hi=None
                    if s.role in ROLE_ORDER else -1)
     masks = []
     for s in order:
-        sb = np.asarray(s.bounds, float)
-        if not (sb[0, axis] <= value <= sb[1, axis]):
-            continue
-        near = np.all((P >= sb[0] - 1e-9) & (P <= sb[1] + 1e-9), axis=1)
-        if not near.any():
-            continue
-        inside = np.zeros(len(P), bool)
-        inside[near] = inside_mesh(s.vertices, s.faces, P[near])
-        m = inside.reshape(len(v), len(u))
-        if not m.any():
-            continue
+        m = _mask(s.vertices, s.faces, s.bounds, P, axis, value, shape)
+        if m is not None:
+            masks.append((s, m))
+    if bone:
+        air = np.zeros(shape, bool)
+        for s, m in masks:
+            if s.role == "free_space":
+                air |= m
+        rgba[~air, :3] = np.array(hex_rgb(BONE)) / 255.0
+    for s, m in masks:
         a = FILL_ALPHA.get(s.role, 0.8)
         c = np.array(role_rgb(s.role))
         rgba[m, :3] = (1 - a) * rgba[m, :3] + a * c
-        masks.append((s, m))
         if s.role not in present:
             present.append(s.role)
     ax.imshow(rgba, origin="lower", extent=extent, interpolation="nearest", zorder=0)
@@ -106,15 +129,52 @@ def draw_slice(ax, scenario: Scenario, axis: int, value: float, lo=None, hi=None
             ax.annotate(s.name.replace("_", " "), (u[int(ii.mean())] * 1e3,
                                                     v[int(jj.mean())] * 1e3),
                         fontsize=6, ha="center", va="center", color="k", zorder=5)
+    handles = [Patch(facecolor=role_color(r), edgecolor="none", label=r.replace("_", " "))
+               for r in ROLE_ORDER if r in present]
+    if bone:
+        handles.insert(0, Patch(facecolor=BONE, edgecolor="#bbbbbb",
+                                label="tissue / bone (outside the airway)"))
+    shown_edit = False
+    for e in scenario.edits if edits else ():
+        if e.region_vertices is None:
+            continue
+        lo3, hi3 = e.region_vertices.min(0), e.region_vertices.max(0)
+        m = _mask(e.region_vertices, e.region_faces, np.array([lo3, hi3]), P, axis, value,
+                  shape)
+        if m is None:
+            continue
+        ax.contour(u * 1e3, v * 1e3, m.astype(float), levels=[0.5], colors=[EDIT],
+                   linewidths=1.4, linestyles="dashed", zorder=4)
+        shown_edit = True
+    if shown_edit:
+        handles.append(Line2D([], [], color=EDIT, ls="--", label="virtual surgery (edits)"))
     ax.set_xlim(extent[0], extent[1])
     ax.set_ylim(extent[2], extent[3])
     ax.set_aspect("equal")
     ax.set_xlabel(axis_label(scenario, keep[0]))
     ax.set_ylabel(axis_label(scenario, keep[1]))
-    handles = [Patch(facecolor=role_color(r), edgecolor="none", label=r.replace("_", " "))
-               for r in ROLE_ORDER if r in present]
     ax._tacter_role_handles = handles  # legend entries for callers
     return keep[0], keep[1]
+
+
+#: Targets within this distance of a slice are drawn filled (on the slice), others hollow, m.
+ON_SLICE = 1.0e-3
+
+
+def draw_targets(ax, scenario: Scenario, axis: int, value: float, i: int, j: int,
+                 fontsize: float = 7) -> None:
+    """Targets projected onto the slice, each labelled with its signed distance from the
+    plane (mm, along the slice's normal axis); filled when within :data:`ON_SLICE`."""
+    for t in scenario.targets:
+        q = t.point[[i, j]] * 1e3
+        off = float(t.point[axis] - value) * 1e3
+        on = abs(off) <= ON_SLICE * 1e3
+        marker = "D" if t.reachable else "X"
+        ax.plot(*q, marker, ms=5, markeredgecolor=TARGET,
+                markerfacecolor=TARGET if on else "none", zorder=6)
+        where = "on the slice" if on else f"{off:+.1f} mm {'xyz'[axis]}"
+        ax.annotate(f"{t.name} ({where})", q, fontsize=fontsize, color=TARGET,
+                    xytext=(4, 4), textcoords="offset points", zorder=6)
 
 
 def _slice_png(scenario: Scenario, axis: int, value: float, path: Path, title: str) -> Path:
@@ -124,7 +184,7 @@ def _slice_png(scenario: Scenario, axis: int, value: float, path: Path, title: s
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 7), dpi=110)
-    i, j = draw_slice(ax, scenario, axis, value)
+    i, j = draw_slice(ax, scenario, axis, value, bone=True)
     handles = list(ax._tacter_role_handles)
     e = scenario.entry
     if e is not None:
@@ -133,14 +193,89 @@ def _slice_png(scenario: Scenario, axis: int, value: float, path: Path, title: s
         (h,) = ax.plot(*p, "^", color=ENTRY, ms=8, label="entry (projected)")
         ax.annotate("", p + 20 * d, p, arrowprops={"arrowstyle": "->", "color": ENTRY})
         handles.append(h)
-    for t in scenario.targets:
-        q = t.point[[i, j]] * 1e3
-        ax.plot(*q, "D" if t.reachable else "x", color=TARGET, ms=5)
-        ax.annotate(t.name, q, fontsize=7, color=TARGET, xytext=(4, 4),
-                    textcoords="offset points")
+    draw_targets(ax, scenario, axis, value, i, j)
+    handles += _target_handles()
     ax.set_title(title)
     ax.legend(handles=handles, fontsize=7, loc="lower right")
     fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def _target_handles():
+    from matplotlib.lines import Line2D
+
+    return [Line2D([], [], ls="none", marker="D", color=TARGET, label="target on the slice"),
+            Line2D([], [], ls="none", marker="D", markerfacecolor="none", color=TARGET,
+                   label="target off the slice (distance)")]
+
+
+def slice_positions(scenario: Scenario) -> dict:
+    """Three slice positions per axis (m) with a name each, from the scenario's landmarks:
+    sagittal through the working corridor, the midline and lateral to the corridor; coronal
+    through the middle turbinate, the sphenoid face and the sinus; axial through the middle
+    turbinate, the ostium and the pituitary. Missing landmarks fall back to the scene's
+    quartiles."""
+    names = {s.name for s in scenario.structures}
+    tnames = {t.name for t in scenario.targets}
+    b = np.asarray(scenario.bounds, float)
+
+    def q(a, f):
+        return float(b[0, a] + f * (b[1, a] - b[0, a]))
+
+    def centre(name, a):
+        return float(np.asarray(scenario.structure(name).bounds, float)[:, a].mean())
+
+    ost = scenario.landmarks.get("ostium_center")
+    if ost is None and "sphenoid_ostium" in tnames:
+        ost = scenario.target("sphenoid_ostium").point
+    e = scenario.entry
+    xc = float(0.5 * (e.point[0] + ost[0])) if (e is not None and ost is not None) else q(0, .5)
+    out = {0: [(xc, "working corridor"), (0.0 if b[0, 0] < 0 < b[1, 0] else q(0, .3),
+                                          "midline"), (xc + 5e-3, "lateral to the corridor")]}
+    mt = "middle_turbinate" in names
+    sinus = "sphenoid_sinus" in names
+    out[1] = [(centre("middle_turbinate", 1) if mt else q(1, .7), "middle turbinate"),
+              (float(ost[1]) - 0.7e-3 if ost is not None else q(1, .4), "sphenoid face"),
+              (centre("sphenoid_sinus", 1) if sinus else q(1, .2), "sphenoid sinus")]
+    out[2] = [(centre("middle_turbinate", 2) if mt else q(2, .3), "middle turbinate"),
+              (float(ost[2]) if ost is not None else q(2, .5), "ostium"),
+              (centre("pituitary", 2) if "pituitary" in names else q(2, .7), "pituitary")]
+    return out
+
+
+def _montage(scenario: Scenario, path: Path, pixel: float = 0.5e-3) -> Path:
+    """Nine slices (three per axis, :func:`slice_positions`) with bone, edits and the
+    targets projected with their distances, in one PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    pos = slice_positions(scenario)
+    fig, axes = plt.subplots(3, 3, figsize=(16, 15), dpi=90)
+    handles = {}
+    for axis in range(3):
+        for k, (value, what) in enumerate(pos[axis]):
+            ax = axes[axis, k]
+            i, j = draw_slice(ax, scenario, axis, value, pixel=pixel, labels=False, bone=True)
+            for h in ax._tacter_role_handles:
+                handles.setdefault(h.get_label(), h)
+            draw_targets(ax, scenario, axis, value, i, j, fontsize=6)
+            ax.set_title(f"{_AXIS_NAMES[axis]} {'xyz'[axis]} = {value * 1e3:.1f} mm ({what})",
+                         fontsize=9)
+            ax.tick_params(labelsize=7)
+            ax.xaxis.label.set_size(8)
+            ax.yaxis.label.set_size(8)
+    for h in _target_handles():
+        handles[h.get_label()] = h
+    fig.legend(handles=list(handles.values()), loc="lower center", ncol=4, fontsize=9)
+    fig.suptitle(f"{scenario.name}: slices with bone, virtual surgery and projected targets",
+                 fontsize=13)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.97))
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
     plt.close(fig)
@@ -175,6 +310,7 @@ def write_views(scenario: Scenario, out_dir: str | Path) -> list[Path]:
         _slice_png(scenario, 2, z, out / "axial.png",
                    f"{scenario.name}: axial slice z = {z * 1e3:.1f} mm (through the {where})"),
     ]
+    paths.append(_montage(scenario, out / "slices.png"))
     paths.append(_glb(scenario, out / "scene.glb"))
     paths.append(_html(scenario, out / "scene.html"))
     return paths

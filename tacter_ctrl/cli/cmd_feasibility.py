@@ -53,6 +53,13 @@ def register(subparsers) -> None:
                    "DIR/results.csv (the damaged file is kept as results.sqlite.damaged-UTC), "
                    "then go on (finished queries are not rerun)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("--cohort", type=int, metavar="N", default=None,
+                   help="cohort study instead of --scenarios/--targets: write N generated people "
+                   "(closed sphenoid face; again with a --opening sphenoidotomy) into "
+                   "DIR/phantoms, plan the three sinus targets in each and write "
+                   "DIR/reachability.csv/.md (phantom seed: --seed - 1)")
+    p.add_argument("--opening", type=float, default=12.0, metavar="MM",
+                   help="with --cohort: diameter of the standard sphenoidotomy")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="study folder")
     p.set_defaults(func=run)
 
@@ -77,6 +84,8 @@ def run(args: argparse.Namespace) -> int:
 
         print(write_report(args.output, closest=args.closest))
         return 0
+    if args.cohort is not None:
+        return _cohort(args)
     if not args.scenarios or not args.targets:
         raise InputError("--scenarios and --targets are required (except with --report-only)")
     spec = StudySpec(scenarios=tuple(args.scenarios), targets=tuple(args.targets),
@@ -93,4 +102,26 @@ def run(args: argparse.Namespace) -> int:
     print(os.path.join(args.output, "results.csv"))
     if not args.no_report:
         print(os.path.join(args.output, "report.html"))
+    return 0
+
+
+def _cohort(args: argparse.Namespace) -> int:
+    from planners.feasibility.cohort import run_cohort
+    from tacter_ctrl.errors import InputError
+
+    if args.scenarios or args.targets or args.robot:
+        raise InputError("--cohort makes its own scenarios and targets: drop --scenarios, "
+                         "--targets and --robot")
+    if not 1 <= args.cohort <= 500:
+        raise InputError(f"--cohort must be 1-500 people, got {args.cohort}")
+    if not 2.0 <= args.opening <= 40.0:
+        raise InputError(f"--opening must be a diameter of 2-40 mm, got {args.opening:g}")
+    workers = 2 if args.workers is None else args.workers
+    s = run_cohort(args.output, args.cohort, max(args.seed - 1, 0), opening_mm=args.opening,
+                   workers=workers, time_limit=args.time_limit, timeout=args.timeout,
+                   progress=not args.quiet, report=not args.no_report)
+    for line in s.lines():
+        print(line)
+    for f in s.files:
+        print(f)
     return 0
