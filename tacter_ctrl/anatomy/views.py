@@ -247,7 +247,7 @@ def slice_positions(scenario: Scenario) -> dict:
     return out
 
 
-def _montage(scenario: Scenario, path: Path, pixel: float = 0.5e-3) -> Path:
+def _montage(scenario: Scenario, path: Path, pixel: float = 0.6e-3) -> Path:
     """Nine slices (three per axis, :func:`slice_positions`) with bone, edits and the
     targets projected with their distances, in one PNG."""
     import matplotlib
