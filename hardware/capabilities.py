@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["KnowsTrueTip"]
+__all__ = ["KnowsTrueBody", "KnowsTrueTip"]
 
 
 @runtime_checkable
@@ -22,4 +22,17 @@ class KnowsTrueTip(Protocol):
     def true_tip_pose(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Ground-truth tip at rig time ``t`` (default now): position (3,) m and rotation
         (3, 3), in the rig's base frame."""
+        ...
+
+
+@runtime_checkable
+class KnowsTrueBody(Protocol):
+    """A rig that can tell its true backbone (the simulated rig with the model plant): the
+    executed body's clearance is then scored on the truth rather than on the model at the
+    measured state."""
+
+    def true_body(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Ground-truth backbone at rig time ``t`` (default now): nodes (k, 3) m in the
+        rig's base frame (at zero insertion, the base stage applied) and the body radius at
+        each node (k,) m. Raises NotImplementedError when the rig's plant has no backbone."""
         ...

@@ -290,6 +290,13 @@ class ModelPlant:
         slope = self._slope if self._slope is not None else np.zeros(self.n_t)
         return np.maximum(T_last + slope * (cmd - s_last), 0.0)
 
+    def body(self, tensions, translations, base=None) -> tuple[np.ndarray, np.ndarray]:
+        """True backbone: nodes (k, 3) m in the nominal base frame (at zero insertion, the
+        base stage and the perturbation's base misalignment applied) and radii (k,) m."""
+        res = self.model.solve(self._act(translations, tensions, base), nodes=True)
+        Rb, pb = self.perturbation.base_transform()
+        return np.asarray(res.backbone) @ Rb.T + pb, np.asarray(res.radius, dtype=float)
+
     def tip_pose(self, tensions, translations, base=None) -> tuple[np.ndarray, np.ndarray]:
         """True tip (position (3,) m, rotation (3, 3)) in the nominal base frame (at zero
         insertion); ``base`` = (insertion m, roll rad) of the base stage (default: the last

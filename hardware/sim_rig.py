@@ -198,6 +198,20 @@ class SimulatedRig(Rig):
         """(n_axes,) m: carriage positions before encoder quantisation (ground truth)."""
         return self.device.x.copy()
 
+    def true_body(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Ground-truth backbone at sim time ``t`` (default now): nodes (k, 3) m in the base
+        frame and radii (k,) m (:class:`~hardware.capabilities.KnowsTrueBody`); the plant
+        must have a backbone (the model plant; the stiffness surrogate has none)."""
+        self._require()
+        body = getattr(self.plant, "body", None)
+        if body is None:
+            raise NotImplementedError(f"the {getattr(self.plant, 'name', 'plant')} plant has "
+                                      "no backbone")
+        k = len(self._hist_t) - 1 if t is None else max(
+            bisect.bisect_right(self._hist_t, t + 1e-12) - 1, 0)
+        T, trans, base = self._hist[k]
+        return body(T, trans, base)
+
     def true_tip_pose(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Ground-truth tip (position (3,) m, rotation (3, 3)) at sim time ``t`` (default now;
         the newest step at or before ``t`` within the last ``pose_history_s``)."""

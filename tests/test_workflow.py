@@ -58,8 +58,17 @@ def test_notebook_flow_open_loop(tmp_path):
                         sections=EXECUTION_SECTIONS + (Section("probe", probe),))
     doc = json.loads((tmp_path / "more" / "report.json").read_text())
     assert doc["probe"]["samples"] == len(ex.t) and "probe_s" in doc["report"]
-    assert doc["execution"]["completed"] is True and set(more) == {"plan", "probe",
-                                                                  "report_json"}
+    assert doc["execution"]["completed"] is True and set(more) == {
+        "plan", "probe", "report_json", "executed_clearance_png"}
+    # the executed body's clearance (the true robot of the simulated rig) per structure: near
+    # the planned closest approach, by no more than the run's largest tip error
+    ec = doc["executed_clearance"]
+    assert ec["source"] == "true robot (simulation)" and ec["samples"] >= 2
+    planned = doc["plan"]["clearance"]["structures"]
+    for name, c in ec["structures"].items():
+        if c["role"] == "critical" and not planned[name]["clearance_lower_bound"]:
+            assert abs(c["min_clearance_mm"] - planned[name]["clearance_mm"]) <= \
+                ex.max_error * 1e3 + 0.5, name
 
 
 @pytest.mark.slow

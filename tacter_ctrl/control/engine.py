@@ -34,7 +34,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from hardware.capabilities import KnowsTrueTip
+from hardware.capabilities import KnowsTrueBody, KnowsTrueTip
 from tacter_ctrl.control.executor import (
     ExecutionError,
     ExecutionOptions,
@@ -376,13 +376,21 @@ class Recorder:
     actual : (n, 3) the tip scored at each sample (true tip when the rig
     :class:`~hardware.capabilities.KnowsTrueTip`, else the policy's newest tracked tip);
     estimated : (n, 3) the estimator's tip (NaN without one); tick_t, tick_err : run time and
-    true-tip error against the interpolated plan at every tick (truth only); ticks : count.
+    true-tip error against the interpolated plan at every tick (truth only); ticks : count;
+    bodies : {sample: ("nodes", (k, 3) m, (k,) m) | ("state", dict)} at up to
+    :data:`BODY_SAMPLES` samples: the true backbone when the rig
+    :class:`~hardware.capabilities.KnowsTrueBody`, else the measured actuator state (sensor
+    tensions, encoder translations and base axes) for the model to place the body later.
     """
 
     def __init__(self, s: RunSetup, policy: Policy):
         n = len(s.t_plan)
         self.s, self.policy = s, policy
         self.truth = s.rig if isinstance(s.rig, KnowsTrueTip) else None
+        self.body_truth = s.rig if isinstance(s.rig, KnowsTrueBody) else None
+        self.body_k = set(np.linspace(0, n - 1, min(n, BODY_SAMPLES)).round().astype(int)
+                          .tolist()) if n else set()
+        self.bodies: dict = {}
         self.actual = np.full((n, 3), np.nan)
         self.estimated = np.full((n, 3), np.nan)
         self.tick_t: list[float] = []
@@ -400,11 +408,24 @@ class Recorder:
         return np.asarray(self.policy.measured_tip(), dtype=float)
 
     def sample(self, k: int) -> None:
-        """Take plan sample ``k``'s tips now."""
+        """Take plan sample ``k``'s tips now (and its body, at the body samples)."""
         self.actual[k] = self.tip_now()
         est = self.policy.estimated_tip()
         if est is not None:
             self.estimated[k] = est
+        if k in self.body_k:
+            self.body(k)
+
+    def body(self, k: int) -> None:
+        """Record sample ``k``'s executed body: the truth, else the measured state."""
+        if self.body_truth is not None:
+            try:
+                nodes, radii = self.body_truth.true_body()
+                self.bodies[k] = ("nodes", np.asarray(nodes, float), np.asarray(radii, float))
+                return
+            except NotImplementedError:
+                self.body_truth = None  # e.g. the stiffness plant: fall back to the state
+        self.bodies[k] = ("state", measured_state(self.s.rig))
 
     def tick(self, t: float) -> None:
         """The true tip's error at run time ``t`` s, within the run's sample times."""
@@ -443,6 +464,32 @@ def run_ticks(s: RunSetup, policy: Policy, rec: Recorder,
             next_progress = t + 0.1 * max(t_end, 1.0) / 10
 
 
+#: Plan samples at which the executed body is recorded (evenly spaced, first and last).
+BODY_SAMPLES = 60
+
+
+def measured_state(rig) -> dict:
+    """The rig's measured actuator state from its newest frame (SI): ``tensions`` {tendon: N}
+    from the tension sensors, ``translations`` {tube: m} and ``base`` (insertion m, roll rad)
+    from the encoders."""
+    f = rig.read()
+    axes = {a.name: a for a in rig.cfg.axes}
+    tensions = {axes[n].target: float(v) for n, v in zip(f.sensor_axes, f.tensions,
+                                                           strict=True) if n in axes}
+    trans, ins, roll = {}, 0.0, 0.0
+    for name, x in zip(f.axes, f.positions, strict=True):
+        a = axes.get(name)
+        if a is None:
+            continue
+        if a.kind == "translation":
+            trans[a.target] = float(x)
+        elif a.kind == "base_insertion":
+            ins = float(x)
+        elif a.kind == "base_roll":
+            roll = float(x)
+    return {"tensions": tensions, "translations": trans, "base": (ins, roll)}
+
+
 def score(s: RunSetup, rec: Recorder, policy: Policy, tip_anatomy, xf, *, completed: bool,
           wall: float) -> ExecutionResult:
     """Errors against the plan and the result, tips in the anatomy frame when ``xf`` = (R
@@ -470,7 +517,16 @@ def score(s: RunSetup, rec: Recorder, policy: Policy, tip_anatomy, xf, *, comple
         closed_loop=bool(policy.closed_loop), completed=completed, faults=s.faults,
         telemetry_path=None if path is None else str(path), notes=s.notes,
         rate=rec.ticks / wall if wall > 0 else math.nan, ticks=rec.ticks,
-        truth=rec.truth_name)
+        truth=rec.truth_name, bodies=_bodies(rec, policy))
+
+
+def _bodies(rec: Recorder, policy: Policy) -> dict | None:
+    """The recorded executed bodies with their run times (see ExecutionResult.bodies)."""
+    if not rec.bodies:
+        return None
+    t_run = np.asarray(policy.t_run, dtype=float)
+    ks = sorted(rec.bodies)
+    return {"t": t_run[ks], "samples": ks, "records": [rec.bodies[k] for k in ks]}
 
 
 # ---------------------------------------------------------------------------------- driver

@@ -108,7 +108,11 @@ class ExecutionResult:
     rate : Hz of control ticks per second of wall time; ticks : int; truth : what
     tip_actual is; t_plan : (n,) s, the plan's sample times; tick_t, tick_errors : (m,) s,
     m, the error at every control tick from the first to the last sample (true tip vs the
-    planned tips interpolated in time; simulated rig only, else None).
+    planned tips interpolated in time; simulated rig only, else None); bodies : dict or
+    None, the executed body at up to 60 samples: ``t`` (m,) s, ``samples`` (m,) plan sample
+    indices, ``records``: ``("nodes", (k, 3) m base frame, (k,) m radii)`` from the true robot
+    (simulation) or ``("state", {tensions, translations, base})`` measured, for the model
+    (:mod:`tacter_ctrl.control.executed_clearance` turns either into clearances).
     """
 
     t: np.ndarray
@@ -130,6 +134,7 @@ class ExecutionResult:
     t_plan: np.ndarray | None = None
     tick_t: np.ndarray | None = None
     tick_errors: np.ndarray | None = None
+    bodies: dict | None = None
 
     @property
     def max_tick_error(self) -> float:

@@ -16,8 +16,12 @@ and :func:`tacter_ctrl.workflow.report` return; :func:`write_report` writes the 
 * ``actuators.png`` — tendon strokes (um when small) and tensions (mN when small), base
   insertion and inner translation (mm), base roll (degrees, its own axes);
 * ``scene.glb`` — anatomy and robot bodies for 3D tools;
+* ``executed_clearance.png`` (with an execution) — margin slack of the *executed* body over
+  time per role and surface gap per critical structure (the true robot in simulation, the
+  model at the measured state on a bench; :mod:`tacter_ctrl.control.executed_clearance`);
 * ``report.json`` — the numbers (mm, s): ``plan`` (the plan summary), one entry per section
-  that returns numbers (``execution``: the run's summary), and ``report`` (the seconds each
+  that returns numbers (``execution``: the run's summary; ``executed_clearance``: per structure
+  and role, minimum, where and when), and ``report`` (the seconds each
   section took, ``<section>_s``, and ``total_s``, ``html_bytes``).
 
 **Sections.** Everything after ``plan.json`` is a :class:`Section`: a name and a function of
@@ -137,11 +141,26 @@ def _execution_summary(ctx: ReportContext) -> tuple[dict[str, str], dict]:
     return {}, ctx.execution.summary()
 
 
+def _executed_clearance(ctx: ReportContext) -> tuple[dict[str, str], dict | None]:
+    """Clearance of the executed body per structure over time (the true robot in simulation,
+    the model at the measured state on a bench): ``executed_clearance.png`` + numbers."""
+    from tacter_ctrl.control.executed_clearance import clearance_png, executed_clearance
+
+    if not getattr(ctx.execution, "bodies", None):
+        return {}, None
+    pb = ctx.problem
+    ec = executed_clearance(ctx.execution, pb.scenario, pb.field, pb.model)
+    path = ctx.folder / "executed_clearance.png"
+    clearance_png(path, ec)
+    return {"executed_clearance_png": str(path)}, ec.summary()
+
+
 #: Sections of every report (the plan), in order; ``png``/``html``/``glb`` name their timing.
 PLAN_SECTIONS: tuple[Section, ...] = (Section("png", _pictures), Section("html", _html_view),
                                       Section("glb", _glb_scene))
 #: Sections written only with an execution, after the plan's.
-EXECUTION_SECTIONS: tuple[Section, ...] = (Section("execution", _execution_summary),)
+EXECUTION_SECTIONS: tuple[Section, ...] = (Section("execution", _execution_summary),
+                                           Section("executed_clearance", _executed_clearance))
 
 
 def write_report(folder, result, problem, execution=None, snapshots: int = SNAPSHOTS,
