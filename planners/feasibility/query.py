@@ -228,7 +228,8 @@ def run_query(q: QuerySpec) -> QueryResult:
     if not res.success:
         reason = res.reason
         if goals.empty:
-            outcome = "blocked" if reason.startswith("blocked") else "unreachable"
+            # sealed: free space does not join the target to the entry (a closed wall)
+            outcome = "blocked" if reason.startswith(("blocked", "sealed")) else "unreachable"
         elif reason.startswith("start configuration collides"):
             outcome = "start_collides"
         elif res.path is not None and res.path.success:
