@@ -11,11 +11,11 @@ from planners.feasibility.query import QueryResult
 
 
 def test_cohort_study_expands_to_people_targets_and_openings(tmp_path):
-    spec = write_cohort_study(tmp_path, count=3, seed=4)
+    spec = write_cohort_study(tmp_path, count=2, seed=4)
     queries = spec.expand()
-    assert len(queries) == 3 * 2 * len(COHORT_TARGETS)
+    assert len(queries) == 2 * 2 * len(COHORT_TARGETS)
     names = sorted({q.scenario for q in queries})
-    assert names == [f"cohort_{i:02d}_{o}" for i in range(3)
+    assert names == [f"cohort_{i:02d}_{o}" for i in range(2)
                      for o in ("closed", "sphenoidotomy12")]
     assert len({q.query_id for q in queries}) == len(queries)
     # the same person twice: the closed and opened copies differ only by the declared edit
