@@ -270,3 +270,37 @@ def test_slices_show_bone_edits_and_projected_targets(tmp_path):
     plt.close(fig)
     pos = slice_positions(sc)
     assert [len(pos[a]) for a in range(3)] == [3, 3, 3]
+
+
+def test_label_map_structures_are_edited_as_voxels():
+    """A 0.5 mm voxel plate: the sphenoidotomy clears the voxels whose centres are in the
+    disc (count ~ area x thickness / voxel), a push shifts the mask by whole voxels, and the
+    structures stay voxel-native."""
+    from tacter_ctrl.anatomy.scenario import Structure
+    from tacter_ctrl.anatomy.voxel_sdf import VoxelMask
+
+    h = 0.5e-3
+    aff = np.diag([h, h, h, 1.0])
+    aff[:3, 3] = [-15e-3, -32e-3, -15e-3]        # voxel (0, 0, 0) centre
+    mask = np.zeros((61, 8, 61), bool)
+    mask[:, 1:4, :] = True                        # y = -31.5 .. -30.5 mm: 3 voxels thick
+    plate = Structure("plate", "wall", 0.5e-3, None, None, volume=VoxelMask(mask, aff))
+    edits = parse_edits([_opening(10.0, normal=[0, 1, 0]),
+                         {"type": "lateralization", "structure": "plate",
+                          "displacement_mm": [1.2, 0, 0]}], "<t>")
+    out, (cut, push) = apply_edits([plate], edits, "<t>")
+    after = next(s for s in out if s.name == "plate")
+    assert after.is_volume and cut.cut == ("plate",) and push.moved == "plate"
+    # every voxel centre within r of the axis in the 3 layers, on this lattice (exact count)
+    i, k = np.meshgrid(np.arange(61), np.arange(61), indexing="ij")
+    x, z = -15 + 0.5 * i, -15 + 0.5 * k
+    in_disc = (x ** 2 + z ** 2) < 5.0 ** 2 - 0.2  # 48-gon: inscribed radius 4.989 mm
+    n_expected = 3 * int(in_disc.sum())
+    assert abs(cut.removed_volume * 1e9 / 0.125 - n_expected) <= 3 * 8  # rim voxels
+    shifted = after.volume.mask
+    assert not shifted[30 + 2, 2, 30] and shifted[30 + 2 + 12, 2, 30]  # centre open, rim bone
+    assert shifted[2:, :, :].sum() == shifted.sum()                     # moved +2 voxels in x
+    crit = Structure("nerve", "critical", 1.5e-3, None, None, volume=VoxelMask(mask, aff))
+    with pytest.raises(ScenarioError, match="critical structure 'nerve'"):
+        apply_edits([plate, crit], parse_edits([_opening(10.0, normal=[0, 1, 0])], "<t>"),
+                    "<t>")

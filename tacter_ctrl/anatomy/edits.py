@@ -24,9 +24,12 @@ through trimesh):
   becomes free space only with ``free_space: true``.
 
 Critical structures are never cut or moved: an edit whose region reaches one is refused with
-the structure's name (a surgeon does not resect a carotid). Label-map structures are edited
-as the meshes they load as. The applied edits are kept on the scenario
-(:attr:`Scenario.edits`) for views and plan reports.
+the structure's name (a surgeon does not resect a carotid). Label-map structures (voxel
+masks, :class:`~tacter_ctrl.anatomy.voxel_sdf.VoxelMask`) are edited as voxels: the voxels
+whose centres lie in the region are cleared, a push shifts the mask by whole voxels (the
+displacement rounded to the voxel grid), so they keep their voxel-native distance fields.
+The applied edits are kept on the scenario (:attr:`Scenario.edits`) for views and plan
+reports.
 """
 
 from __future__ import annotations
@@ -344,20 +347,111 @@ def _push(structures, e: Edit, src: str):
     if s.role != "wall":
         raise ScenarioError(src, f"edits[{e.index}].structure", f"{s.name!r} is a {s.role} "
                             "structure: only walls (turbinates, septum) can be pushed")
-    v = np.asarray(s.vertices) + e.displacement
-    v.setflags(write=False)
-    moved = replace(s, vertices=v, source=f"{s.source} (pushed by edit {e.index})")
-    for k in ("mesh", "content_hash"):
-        moved.__dict__.pop(k, None)
+    if s.is_volume:
+        moved = _push_volume(s, e)
+    else:
+        v = np.asarray(s.vertices) + e.displacement
+        v.setflags(write=False)
+        moved = replace(s, vertices=v, source=f"{s.source} (pushed by edit {e.index})")
     out = [moved if x is s else x for x in structures]
     d = np.round(e.displacement * 1e3, 2).tolist()
     label = f"lateralization of {s.name} by {d} mm"
     return out, AppliedEdit(e, label, (), (), None, s.name, None, None, None, 0.0)
 
 
-def _cut(structures, e: Edit, src: str):
+def _voxel_centres(vol) -> tuple[np.ndarray, np.ndarray]:
+    """Flat indices and anatomy positions (m) of a mask's voxels that are set."""
+    flat = np.flatnonzero(vol.mask)
+    ijk = np.stack(np.unravel_index(flat, vol.mask.shape), 1).astype(float)
+    a = np.asarray(vol.affine, float)
+    return flat, ijk @ a[:3, :3].T + a[:3, 3]
+
+
+def _volume_in_region(s, region_m) -> np.ndarray:
+    """Flat indices of the structure's voxels whose centres lie in the region (mesh, m)."""
+    from tacter_ctrl.anatomy.sdf import inside_mesh
+
+    flat, pts = _voxel_centres(s.volume)
+    lo, hi = region_m[0].min(0), region_m[0].max(0)
+    near = np.all((pts >= lo) & (pts <= hi), axis=1)
+    if not near.any():
+        return flat[:0]
+    inside = inside_mesh(region_m[0], region_m[1], pts[near])
+    return flat[near][inside]
+
+
+def _with_mask(s, mask: np.ndarray, note: str):
+    from tacter_ctrl.anatomy.scenario import Structure
+    from tacter_ctrl.anatomy.voxel_sdf import VoxelMask
+
+    vol = VoxelMask(mask, s.volume.affine, f"{s.volume.source} ({note})")
+    return Structure(s.name, s.role, s.margin, None, None, f"{s.source} ({note})", s.snomed,
+                     s.color, volume=vol)
+
+
+def _push_volume(s, e: Edit):
+    """A label-map wall shifted by the displacement rounded to whole voxels."""
+    a = np.asarray(s.volume.affine, float)[:3, :3]
+    shift = np.rint(np.linalg.solve(a, e.displacement)).astype(int)
+    src = s.volume.mask
+    mask = np.zeros_like(src)
+    dst = tuple(slice(max(k, 0), src.shape[i] + min(k, 0)) for i, k in enumerate(shift))
+    org = tuple(slice(max(-k, 0), src.shape[i] - max(k, 0)) for i, k in enumerate(shift))
+    mask[dst] = src[org]
+    if not mask.any():
+        raise ValueError(f"the push moves {s.name!r} out of its label map")
+    return _with_mask(s, mask, f"pushed by edit {e.index}, {shift.tolist()} voxels")
+
+
+def _refuse_critical(structures, e: Edit, region, region_m, rb, src: str) -> None:
+    """ScenarioError when the edit's region reaches a critical structure."""
     import trimesh
 
+    for s in structures:
+        if s.role != "critical" or not _boxes_overlap(np.asarray(s.bounds), rb):
+            continue
+        if s.is_volume:
+            cut_mm3 = len(_volume_in_region(s, region_m)) * _voxel_mm3(s)
+        else:
+            cut_mm3 = trimesh.boolean.intersection([_trimesh(s), region],
+                                                   engine="manifold").volume
+        if cut_mm3 > 1e-6:
+            raise ScenarioError(src, f"edits[{e.index}]", f"the {e.kind} would cut critical "
+                                f"structure {s.name!r} ({cut_mm3:.2f} mm^3): make it "
+                                "smaller or move it")
+
+
+def _cut_one(s, e: Edit, region, region_m):
+    """(structure after the cut or None when removed entirely, removed volume m^3); the
+    structure itself and 0 when the region misses it."""
+    import trimesh
+
+    from tacter_ctrl.anatomy.scenario import Structure
+
+    if s.is_volume:
+        hit = _volume_in_region(s, region_m)
+        if not len(hit):
+            return s, 0.0
+        mask = s.volume.mask.copy()
+        mask.flat[hit] = False
+        dv = len(hit) * _voxel_mm3(s) * 1e-9
+        return (_with_mask(s, mask, f"cut by edit {e.index}: {e.kind}") if mask.any()
+                else None), dv
+    before = _trimesh(s)
+    after = trimesh.boolean.difference([before, region], engine="manifold")
+    dv = float(before.volume - (after.volume if len(after.faces) else 0.0))
+    if dv <= 1e-6:
+        return s, 0.0
+    if len(after.faces) == 0 or after.volume <= 1e-6:
+        return None, dv * 1e-9
+    v = np.asarray(after.vertices, float) * 1e-3
+    v.setflags(write=False)
+    return Structure(s.name, s.role, s.margin, v, np.asarray(after.faces, np.int64),
+                     f"{s.source} (cut by edit {e.index}: {e.kind})", s.snomed,
+                     s.color), dv * 1e-9
+
+
+def _cut(structures, e: Edit, src: str):
     from tacter_ctrl.anatomy.scenario import DEFAULT_MARGIN_MM, Structure
 
     region, free_region, normal = region_mesh(e, structures, src)
@@ -365,37 +459,24 @@ def _cut(structures, e: Edit, src: str):
     if e.structure is not None:
         _named(structures, e.structure, e, src)
     names = e.walls if e.walls is not None else ((e.structure,) if e.structure else None)
-    if names is not None:
-        for n in names:
-            _named(structures, n, e, src)
-    for s in structures:
-        if s.role == "critical" and _boxes_overlap(np.asarray(s.bounds), rb):
-            inter = trimesh.boolean.intersection([_trimesh(s), region], engine="manifold")
-            if inter.volume > 1e-6:
-                raise ScenarioError(src, f"edits[{e.index}]", f"the {e.kind} would cut critical "
-                                    f"structure {s.name!r} ({inter.volume:.2f} mm^3): make it "
-                                    "smaller or move it")
+    for n in names or ():
+        _named(structures, n, e, src)
+    region_m = (np.asarray(region.vertices, float) * 1e-3, np.asarray(region.faces, np.int64))
+    _refuse_critical(structures, e, region, region_m, rb, src)
     out, cut, removed, vol = [], [], [], 0.0
     for s in structures:
         wanted = s.role == "wall" and (names is None or s.name in names)
         if not wanted or not _boxes_overlap(np.asarray(s.bounds), rb):
             out.append(s)
             continue
-        before = _trimesh(s)
-        after = trimesh.boolean.difference([before, region], engine="manifold")
-        dv = float(before.volume - (after.volume if len(after.faces) else 0.0))
-        if dv <= 1e-6:
-            out.append(s)
-            continue
-        vol += dv * 1e-9
-        if len(after.faces) == 0 or after.volume <= 1e-6:
+        after, dv = _cut_one(s, e, region, region_m)
+        vol += dv
+        if after is None:
             removed.append(s.name)
-            continue
-        cut.append(s.name)
-        v = np.asarray(after.vertices, float) * 1e-3
-        v.setflags(write=False)
-        out.append(Structure(s.name, s.role, s.margin, v, np.asarray(after.faces, np.int64),
-                             f"{s.source} (cut by edit {e.index}: {e.kind})", s.snomed, s.color))
+        else:
+            out.append(after)
+            if dv > 0:
+                cut.append(s.name)
     if not cut and not removed and not e.free_space:
         raise ScenarioError(src, f"edits[{e.index}]", f"the {e.kind} region touches no "
                             "wall: check its coordinates (mm, anatomy frame)")
@@ -407,9 +488,12 @@ def _cut(structures, e: Edit, src: str):
         out.append(Structure(added, "free_space", DEFAULT_MARGIN_MM["free_space"] * 1e-3, v,
                              np.asarray(free_region.faces, np.int64),
                              f"<edit {e.index}: {e.kind}>"))
-    rv = np.asarray(region.vertices, float) * 1e-3
     return out, AppliedEdit(e, _label(e, cut, removed), tuple(cut), tuple(removed), added, None,
-                            rv, np.asarray(region.faces, np.int64), normal, vol)
+                            region_m[0], region_m[1], normal, vol)
+
+
+def _voxel_mm3(s) -> float:
+    return float(np.prod(s.volume.spacing)) * 1e9
 
 
 def _label(e: Edit, cut, removed) -> str:
