@@ -165,16 +165,21 @@ def draw_targets(ax, scenario: Scenario, axis: int, value: float, i: int, j: int
                  fontsize: float = 7) -> None:
     """Targets projected onto the slice, each labelled with its signed distance from the
     plane (mm, along the slice's normal axis); filled when within :data:`ON_SLICE`."""
+    placed: list = []
     for t in scenario.targets:
         q = t.point[[i, j]] * 1e3
         off = float(t.point[axis] - value) * 1e3
+        # a label per line: stack those whose anchors share a line (3 mm) within 25 mm
+        stack = sum(1 for p in placed if abs(p[1] - q[1]) < 3.0 and abs(p[0] - q[0]) < 25.0)
+        placed.append(q)
         on = abs(off) <= ON_SLICE * 1e3
         marker = "D" if t.reachable else "X"
         ax.plot(*q, marker, ms=5, markeredgecolor=TARGET,
                 markerfacecolor=TARGET if on else "none", zorder=6)
         where = "on the slice" if on else f"{off:+.1f} mm {'xyz'[axis]}"
         ax.annotate(f"{t.name} ({where})", q, fontsize=fontsize, color=TARGET,
-                    xytext=(4, 4), textcoords="offset points", zorder=6)
+                    xytext=(4, 4 + 1.4 * fontsize * stack), textcoords="offset points",
+                    zorder=6)
 
 
 def _slice_png(scenario: Scenario, axis: int, value: float, path: Path, title: str) -> Path:
