@@ -249,6 +249,8 @@ def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None
     from hardware.emulator import TRUTH_NOW_DEVICE, TRUTH_NOW_PERIOD
     from hardware.igtl_tracker import IGTLTracker
 
+    if ts.port is None:
+        raise SpecError(f"truth {str(ts)!r}: expected igtl:HOST:PORT with a port")
     seen = IGTLTracker(str(ts.host), int(ts.port), device=TRUTH_NOW_DEVICE,
                        rate_hz=1.0 / TRUTH_NOW_PERIOD)
     return TruthTap(tracker, RegisteredTracker(seen, reg), rig)
