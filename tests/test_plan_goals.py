@@ -48,11 +48,33 @@ class _Shaft:
         return np.full(np.shape(insertion), np.inf)
 
 
+class _Field:
+    """The scene's per-structure clearance in closed form (names the binding sphere)."""
+
+    def __init__(self, spheres):
+        self.spheres = spheres
+
+    def point_clearance(self, points, radius):
+        from tacter_ctrl.anatomy.clearance import PointClearance
+
+        p = np.atleast_2d(points)
+        box = np.minimum(p - LO, HI - p).min(-1) - radius
+        out = {"free_space": PointClearance("free_space", box, box, np.zeros(len(p), int),
+                                            ("box",))}
+        if self.spheres:
+            d = np.stack([np.linalg.norm(p - c, axis=1) - r - radius for c, r in self.spheres])
+            j = np.argmin(d, axis=0)
+            g = d[j, np.arange(len(p))]
+            out["critical"] = PointClearance("critical", g, g, j, tuple(
+                f"sphere{i}" for i in range(len(self.spheres))))
+        return out
+
+
 def _env(model, fk, space, spheres):
     entry = types.SimpleNamespace(base_pose=lambda insertion=0.0, roll=0.0: np.eye(4))
     ck = BodyChecker(fk, _Grid(spheres), _Shaft(), inflate=DEFAULT_INFLATE)
     return types.SimpleNamespace(scenario=types.SimpleNamespace(entry=entry), space=space,
-                                 checker=ck, fk=fk, model=model)
+                                 checker=ck, fk=fk, model=model, field=_Field(spheres))
 
 
 @pytest.fixture(scope="module")
@@ -102,6 +124,7 @@ def test_blocked_target_reports_the_candidates_and_each_kind_of_failure(scene):
     goals = compute_goals(env, TARGET, GOAL_TOL)
     assert not len(goals.q)
     assert goals.reason.startswith("blocked:"), goals.reason
+    assert "inside critical 'sphere0'" in goals.reason, goals.reason
     m = re.search(r"(\d+) goal candidates tried", goals.reason)
     assert m and int(m.group(1)) >= 16, goals.reason          # the sweep ran
     m = re.search(r"(\d+) collide at the tip \(best slack (-?[\d.]+) mm at \[(.*?)\] mm\)",
