@@ -257,14 +257,17 @@ def make_tracker(spec: str | TrackerSpec | None, rig, *, seed: int = 0, log=None
 
 
 class TruthTap:
-    """A tracker whose connection gives ``rig`` a ``true_tip_pose()`` from a second, noise-free
-    stream (the rig emulator's ``TrueTipToTracker``, registered like the tracker): newest
-    sample, (position (3,) m, rotation (3, 3)) in the tracker's output frame. Everything else
-    is the tracker's."""
+    """A tracker that gives ``rig`` a ``true_tip_pose()`` (from construction to close; it
+    answers while connected) from a second, noise-free stream (the rig emulator's
+    ``TrueTipToTracker``, registered like the tracker): newest sample, (position (3,) m,
+    rotation (3, 3)) in the tracker's output frame. Everything else is the tracker's."""
 
     def __init__(self, tracker, truth, rig):
         self.inner, self.truth, self.rig = tracker, truth, rig
         self._last = None
+        self._live = False
+        # from construction on, so a run built before anything connects scores against it
+        rig.true_tip_pose = self._pose
 
     def connect(self):
         self.inner.connect()
@@ -273,10 +276,11 @@ class TruthTap:
         except BaseException:
             self.inner.close()
             raise
-        self.rig.true_tip_pose = self._pose
+        self._live = True
         return self
 
     def close(self) -> None:
+        self._live = False
         self.rig.__dict__.pop("true_tip_pose", None)
         try:
             self.truth.close()
@@ -290,6 +294,8 @@ class TruthTap:
         self.close()
 
     def _pose(self, t: float | None = None):
+        if not self._live:
+            raise HardwareError("the true tip stream is not connected (connect the tracker)")
         for f in self.truth.read():
             if f.valid:
                 self._last = f

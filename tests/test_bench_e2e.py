@@ -354,9 +354,8 @@ def test_truth_tap_gives_the_rig_the_registered_true_tip(robot, rig_cfg, tmp_pat
         with SerialRig(path, robot) as rig:
             tr = make_tracker(f"igtl:127.0.0.1:{server.port}", rig, registration=reg,
                               robot=robot, truth=f"igtl:127.0.0.1:{server.port}")
-            assert not isinstance(rig, KnowsTrueTip)
+            assert isinstance(rig, KnowsTrueTip)       # a run built now scores against it
             with tr:
-                assert isinstance(rig, KnowsTrueTip)
                 time.sleep(0.3)
                 p, R = rig.true_tip_pose()
                 p_dev, R_dev = server.truth.true_tip_pose(dev.t)     # device base frame

@@ -71,7 +71,7 @@ def _plan_robot_scenario(args):
 def run(args) -> int:
     from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
     from hardware.rig_config import rig_config
-    from tacter_ctrl.control.executor import execute_plan, plan_axis_targets
+    from tacter_ctrl.control.executor import plan_axis_targets
     from tacter_ctrl.model import TactModel
 
     if args.no_tracker and args.tracker not in (None, "none"):
@@ -90,17 +90,21 @@ def run(args) -> int:
         if sys.stderr.isatty():
             print(f"\rexecuting {f * 100:5.1f} %", end="", file=sys.stderr, flush=True)
 
+    from tacter_ctrl.control.engine import prepare_run, run_prepared
+
     rig = make_rig(args.rig, robot, cfg, seed=args.seed, log=args.log,
                    initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
+    tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1,
+                           registration=args.registration, robot=robot, truth=args.truth)
+    # built before the rig connects: the closed loop's set-up must not run while a serial
+    # device's heartbeat watchdog is armed
+    prep = prepare_run(plan, rig, model, tracker=tracker, closed_loop=args.closed_loop,
+                       scenario=scenario)
     with rig:
-        tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1,
-                               registration=args.registration, robot=robot,
-                               truth=args.truth)
         if tracker is not None:
             tracker.connect()
         try:
-            res = execute_plan(plan, rig, model, tracker=tracker, closed_loop=args.closed_loop,
-                               scenario=scenario, progress=progress)
+            res = run_prepared(prep, progress)
         finally:
             if tracker is not None:
                 tracker.close()

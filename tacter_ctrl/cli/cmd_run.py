@@ -47,7 +47,7 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
         save_plan(result.plan, out_dir / "plan.json")
         print(f"no plan: nothing executed (plan file {out_dir / 'plan.json'})")
         return 1
-    from tacter_ctrl.control.executor import execute_plan, plan_axis_targets
+    from tacter_ctrl.control.executor import plan_axis_targets
 
     model = problem.model
     robot = model.robot
@@ -70,18 +70,22 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     tracker_spec = "none" if open_loop else (getattr(args, "tracker", None)
                                              or default_tracker_spec(rig_spec))
     check_specs(rig_spec, tracker_spec)
+    from tacter_ctrl.control.engine import prepare_run, run_prepared
+
     rig = make_rig(rig_spec, robot, cfg, seed=sim_seed, sim={"dt": sim_dt},
                    initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
+    tracker = make_tracker(tracker_spec, rig, seed=sim_seed + 1,
+                           registration=getattr(args, "registration", None), robot=robot,
+                           truth=getattr(args, "truth", None))
+    # built before the rig connects: the closed loop's set-up must not run while a serial
+    # device's heartbeat watchdog is armed
+    prep = prepare_run(result.plan, rig, model, tracker=tracker, closed_loop=not open_loop,
+                       scenario=problem.scenario)
     with rig:
-        tracker = make_tracker(tracker_spec, rig, seed=sim_seed + 1,
-                               registration=getattr(args, "registration", None), robot=robot,
-                               truth=getattr(args, "truth", None))
         if tracker is not None:
             tracker.connect()
         try:
-            ex = execute_plan(result.plan, rig, model, tracker=tracker,
-                              closed_loop=not open_loop, scenario=problem.scenario,
-                              progress=progress)
+            ex = run_prepared(prep, progress)
         finally:
             if tracker is not None:
                 tracker.close()

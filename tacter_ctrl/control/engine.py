@@ -49,9 +49,9 @@ from tacter_ctrl.control.executor import (
     plan_axis_targets,
 )
 
-__all__ = ["ClosedLoopPolicy", "Commands", "OpenLoopPolicy", "Policy", "Recorder", "RunSetup",
-           "StartHold", "approach", "control_tick", "make_policy", "run_plan", "run_ticks",
-           "score", "send_axes", "true_tip"]
+__all__ = ["ClosedLoopPolicy", "Commands", "OpenLoopPolicy", "Policy", "PreparedRun", "Recorder",
+           "RunSetup", "StartHold", "approach", "control_tick", "make_policy", "prepare_run",
+           "run_plan", "run_prepared", "run_ticks", "score", "send_axes", "true_tip"]
 
 
 # ------------------------------------------------------------------- one tick on a rig
@@ -621,15 +621,28 @@ def _stop_quietly(rig) -> None:
         pass
 
 
-def run_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None, scenario=None,
-             progress: Callable[[float], None] | None = None,
-             options: ExecutionOptions | None = None, controller=None,
-             estimator=None) -> ExecutionResult:
-    """Run ``plan.trajectory`` on a connected rig: approach, start phase, ticks, scoring.
-    Parameters, result and errors as :func:`tacter_ctrl.control.executor.execute_plan`
-    (SI inside; the result's :meth:`~ExecutionResult.summary` is in mm)."""
-    from hardware.errors import RigFault, SafetyViolation
+@dataclass
+class PreparedRun:
+    """A run built and not started (:func:`prepare_run`): set-up, policy, recorder, the plan's
+    trajectory and scenario."""
 
+    s: RunSetup
+    policy: Any
+    rec: Recorder
+    trajectory: Any
+    scenario: Any
+
+
+def prepare_run(plan, rig, model, tracker=None, closed_loop: bool | None = None,
+                scenario=None, options: ExecutionOptions | None = None, controller=None,
+                estimator=None) -> PreparedRun:
+    """Build everything a run needs before the rig moves: axis targets, the scenario, the
+    policy (closed loop: estimator, controller, anatomy fixture, the outer loop's roll
+    scheduler) and the recorder. Uses only ``rig.cfg``: call it *before* a serial rig
+    connects, so seconds of Python set-up (20 s for a 400-sample phantom plan's roll
+    scheduler on a loaded machine) do not run while the device's 200 ms heartbeat watchdog is
+    armed. A tracker that gives the rig its true tip must do so by now (the recorder decides
+    what it scores against here). Parameters and errors as :func:`run_plan`."""
     opts = options or ExecutionOptions()
     tr = getattr(plan, "trajectory", None)
     if tr is None or len(tr.t) == 0:
@@ -645,7 +658,15 @@ def run_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None, sc
         s.notes.append(f"the plan's scenario {plan.scenario!r} could not be loaded: tips are "
                        "reported in the base frame and the controller has no anatomy fixture")
     policy = make_policy(s, model, closed_loop, scenario, controller, estimator)
-    rec = Recorder(s, policy)
+    return PreparedRun(s, policy, Recorder(s, policy), tr, scenario)
+
+
+def run_prepared(prep: PreparedRun, progress: Callable[[float], None] | None = None
+                 ) -> ExecutionResult:
+    """Run a :func:`prepare_run` result on its rig, now connected (and its tracker)."""
+    from hardware.errors import RigFault, SafetyViolation
+
+    s, policy, rec, rig = prep.s, prep.policy, prep.rec, prep.s.rig
     completed = True
     wall0 = time.perf_counter()
     try:
@@ -664,5 +685,18 @@ def run_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None, sc
             _stop_quietly(rig)
     if progress is not None:
         progress(1.0)
-    return score(s, rec, policy, tr.tip, _anatomy_transform(scenario), completed=completed,
-                 wall=time.perf_counter() - wall0)
+    return score(s, rec, policy, prep.trajectory.tip, _anatomy_transform(prep.scenario),
+                 completed=completed, wall=time.perf_counter() - wall0)
+
+
+def run_plan(plan, rig, model, tracker=None, closed_loop: bool | None = None, scenario=None,
+             progress: Callable[[float], None] | None = None,
+             options: ExecutionOptions | None = None, controller=None,
+             estimator=None) -> ExecutionResult:
+    """Run ``plan.trajectory`` on a connected rig: approach, start phase, ticks, scoring
+    (:func:`prepare_run` then :func:`run_prepared`). Parameters, result and errors as
+    :func:`tacter_ctrl.control.executor.execute_plan` (SI inside; the result's
+    :meth:`~ExecutionResult.summary` is in mm)."""
+    return run_prepared(prepare_run(plan, rig, model, tracker=tracker, closed_loop=closed_loop,
+                                    scenario=scenario, options=options,
+                                    controller=controller, estimator=estimator), progress)
