@@ -432,3 +432,39 @@ def test_experiment_reads_the_registration_file_of_tacter_register(capsys, tmp_p
     assert "schema" in _one_line_exit_2([*base, str(tmp_path / "raw.json")], capsys)
     # the good file gets past the registration to the rig (whose port does not exist)
     assert "no such serial port" in _one_line_exit_2([*base, str(good)], capsys)
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_sigint_during_a_bench_run_holds_and_leaves_a_readable_log(bench, tmp_path, model,
+                                                                    robot):
+    """Ctrl-C (SIGINT) to ``tacter execute`` over the serial rig mid-run: exit 130 with one
+    line, the host's STOP in the telemetry log, and ``tacter log show`` reads the log."""
+    pty, port, truth = bench
+    _short_plan_file(model, tmp_path / "plan.json")
+    log = tmp_path / "run.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tacter_ctrl.cli.main", "execute", str(tmp_path / "plan.json"),
+         "--rig", f"serial:{pty}", "--tracker", f"igtl:127.0.0.1:{port}", "--registration",
+         str(_mounted_registration(truth, robot, tmp_path / "reg.json")), "--log", str(log)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (log.exists() and log.stat().st_size > 20000):   # frames are flowing
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.1)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "tacter execute: interrupted", err
+    r = _tacter("log", "show", str(log), "--no-png", timeout=120)
+    assert r.returncode == 0, r.stderr
+    from hardware.telemetry import read_log
+    back = read_log(log)
+    assert back.complete, back.torn               # the recorder closed cleanly
+    kinds = [c.get("kind") for c in back.commands]
+    assert "stop" in kinds[-3:], kinds[-5:]

@@ -679,10 +679,15 @@ def run_prepared(prep: PreparedRun, progress: Callable[[float], None] | None = N
     except (RigFault, SafetyViolation) as exc:
         completed = False
         s.notes.append(f"stopped: {exc}")
+    except BaseException:
+        completed = False                   # Ctrl-C, a bug: the rig holds, then re-raise
+        raise
     finally:
-        s.take_events()
-        if not completed:
-            _stop_quietly(rig)
+        try:
+            s.take_events()
+        finally:
+            if not completed:
+                _stop_quietly(rig)
     if progress is not None:
         progress(1.0)
     return score(s, rec, policy, prep.trajectory.tip, _anatomy_transform(prep.scenario),
