@@ -147,10 +147,13 @@ def run(args) -> int:
         pose = None if scenario is None else scenario.entry.base_pose(0.0, 0.0)
         bridge = IGTLBridge(host, port, anatomy_T_base=pose).connect()
     opts = TeleopOptions(input_timeout=args.timeout)
-    with make_rig(rig_spec, robot, cfg, seed=args.seed, initial_positions=start) as rig, \
-            make_tracker(tracker_spec, rig, seed=args.seed + 1,
-                         registration=args.registration, robot=robot) as tracker:
-        session = TeleopSession(rig, model, tracker, scenario, source, opts, bridge=bridge)
+    rig = make_rig(rig_spec, robot, cfg, seed=args.seed, initial_positions=start)
+    tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1,
+                           registration=args.registration, robot=robot)
+    # built before the rig connects: its set-up must not run while a serial device's
+    # heartbeat watchdog is armed (the device held before the first tick)
+    session = TeleopSession(rig, model, tracker, scenario, source, opts, bridge=bridge)
+    with rig, tracker:
         try:
             if keyboard or args.ui:
                 import curses
