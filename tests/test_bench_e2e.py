@@ -354,9 +354,8 @@ def test_truth_tap_gives_the_rig_the_registered_true_tip(robot, rig_cfg, tmp_pat
         with SerialRig(path, robot) as rig:
             tr = make_tracker(f"igtl:127.0.0.1:{server.port}", rig, registration=reg,
                               robot=robot, truth=f"igtl:127.0.0.1:{server.port}")
-            assert not isinstance(rig, KnowsTrueTip)
+            assert isinstance(rig, KnowsTrueTip)       # a run built now scores against it
             with tr:
-                assert isinstance(rig, KnowsTrueTip)
                 time.sleep(0.3)
                 p, R = rig.true_tip_pose()
                 p_dev, R_dev = server.truth.true_tip_pose(dev.t)     # device base frame
@@ -433,3 +432,64 @@ def test_experiment_reads_the_registration_file_of_tacter_register(capsys, tmp_p
     assert "schema" in _one_line_exit_2([*base, str(tmp_path / "raw.json")], capsys)
     # the good file gets past the registration to the rig (whose port does not exist)
     assert "no such serial port" in _one_line_exit_2([*base, str(good)], capsys)
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_sigint_during_a_bench_run_holds_and_leaves_a_readable_log(bench, tmp_path, model,
+                                                                    robot):
+    """Ctrl-C (SIGINT) to ``tacter execute`` over the serial rig mid-run: exit 130 with one
+    line, the host's STOP in the telemetry log, and ``tacter log show`` reads the log."""
+    pty, port, truth = bench
+    _short_plan_file(model, tmp_path / "plan.json")
+    log = tmp_path / "run.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tacter_ctrl.cli.main", "execute", str(tmp_path / "plan.json"),
+         "--rig", f"serial:{pty}", "--tracker", f"igtl:127.0.0.1:{port}", "--registration",
+         str(_mounted_registration(truth, robot, tmp_path / "reg.json")), "--log", str(log)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not (log.exists() and log.stat().st_size > 20000):   # frames are flowing
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.1)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "tacter execute: interrupted", err
+    r = _tacter("log", "show", str(log), "--no-png", timeout=120)
+    assert r.returncode == 0, r.stderr
+    from hardware.telemetry import read_log
+    back = read_log(log)
+    assert back.complete, back.torn               # the recorder closed cleanly
+    kinds = [c.get("kind") for c in back.commands]
+    assert "stop" in kinds[-3:], kinds[-5:]
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_scripted_teleop_over_the_bench(bench, tmp_path, robot):
+    """``tacter teleop --rig serial:PTY --tracker igtl:... --registration`` with a scripted
+    input: +z (advance) at 1 mm/s for 1.5 s, then nothing (input timeout: hold); the session
+    ends without a fault and the tip advanced."""
+    pty, port, truth = bench
+    script = tmp_path / "script.json"
+    script.write_text(json.dumps([{"t0_s": 0.5, "t1_s": 2.0, "velocity_mm_s": [0, 0, 1.0],
+                                   "frame": "base"}]))
+    r = _tacter("teleop", "--rig", f"serial:{pty}", "--tracker", f"igtl:127.0.0.1:{port}",
+                "--registration", str(_mounted_registration(truth, robot, tmp_path / "r.json")),
+                "--input", f"script:{script}", "--duration", "4", timeout=240)
+    assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
+    tips = [json.loads(line.split("tip ", 1)[1].split(" mm", 1)[0])
+            for line in r.stdout.splitlines() if line.startswith("t ")]
+    assert len(tips) >= 4, r.stdout
+    # 1.5 mm commanded along +z; teleop integrates the velocity over the nominal 5 ms tick,
+    # so on a loaded machine (8 ticks/s) the tip covers a fraction of it: the direction holds
+    dz = tips[-1][2] - tips[0][2]
+    assert dz > 0.1 and abs(tips[-1][0] - tips[0][0]) < dz, tips
+    assert "faults 0" in r.stdout, r.stdout[-800:]
