@@ -69,9 +69,12 @@ def _bench(tmp_path, duration, idle_exit):
 def test_register_recovers_the_hidden_tracker_transform(bench, tmp_path):
     pty, port, truth = bench
     out = tmp_path / "reg.json"
+    # six straight poses over a 20 deg roll span and 5 mm of insertion: shorter moves than
+    # 40 deg / 8 mm (about 3 s less of stage travel) with the same recovered transform
+    # (measured 0.07-0.08 mm / 0.14-0.15 deg against 0.14-0.25 mm / 0.23-0.30 deg)
     r = _tacter("register", "--rig", f"serial:{pty}", "--tracker", f"igtl:127.0.0.1:{port}",
-                "-o", str(out), "--rolls", "3", "--roll-span-deg", "40",
-                "--insertions-mm", "0,8", timeout=60)
+                "-o", str(out), "--rolls", "3", "--roll-span-deg", "20",
+                "--insertions-mm", "0,5", timeout=60)
     assert r.returncode == 0, r.stderr
     assert "FRE" in r.stdout and "TRE" in r.stdout
     reg = json.loads(out.read_text())
