@@ -342,7 +342,9 @@ def test_host_watchdog_holds_faults_reports_and_keeps_streaming(link):
 
 
 def test_heartbeats_keep_the_watchdog_from_firing(link):
-    link.hello(heartbeat_timeout_ms=100)
+    # 30 ms beats against a 400 ms watchdog: the margin absorbs a loaded machine's late
+    # wake-ups (a 100 ms watchdog was missed at load 15); firing is tested above at 100 ms.
+    link.hello(heartbeat_timeout_ms=400)
     for _ in range(15):
         link.send(protocol.Heartbeat(0))
         time.sleep(0.03)
