@@ -166,6 +166,21 @@ def read_label_table(path: str | Path) -> dict[str, tuple[int, int]]:
     return table
 
 
+def label_mask(volume: LabelVolume, layer: int, value: int, structure: str | None = None
+               ) -> np.ndarray:
+    """The voxels (bool, the volume's shape) equal to ``value`` in ``layer``; a missing layer or
+    an empty label is refused naming the ``structure`` it was asked for (when given)."""
+    of = "" if structure is None else f"; structure {structure!r}"
+    if not 0 <= layer < volume.labels.shape[0]:
+        raise ScenarioError(volume.source, "", f"segment layer {layer} does not exist (file has "
+                            f"{volume.labels.shape[0]}{of})")
+    mask = volume.labels[layer] == value
+    if not mask.any():
+        raise ScenarioError(volume.source, "", f"label value {value} has no voxels{of}: check "
+                            "the label number or the segment name")
+    return mask
+
+
 def label_surface(volume: LabelVolume, layer: int, value: int) -> tuple[np.ndarray, np.ndarray]:
     """Closed surface of the voxels equal to ``value`` in ``layer`` (marching cubes, level 0.5).
 
@@ -176,13 +191,7 @@ def label_surface(volume: LabelVolume, layer: int, value: int) -> tuple[np.ndarr
     """
     from skimage.measure import marching_cubes
 
-    if not 0 <= layer < volume.labels.shape[0]:
-        raise ScenarioError(volume.source, "", f"segment layer {layer} does not exist "
-                            f"(file has {volume.labels.shape[0]})")
-    mask = volume.labels[layer] == value
-    if not mask.any():
-        raise ScenarioError(volume.source, "", f"label value {value} has no voxels: check the "
-                            "label number or the segment name")
+    mask = label_mask(volume, layer, value)
     padded = np.pad(mask, 1).astype(np.float32)
     verts, faces, _, _ = marching_cubes(padded, level=0.5)
     verts = verts - 1.0

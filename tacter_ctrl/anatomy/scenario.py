@@ -551,7 +551,7 @@ def _load_label_map(name: str, spec: dict, src: str):
 
 def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_maps, root,
                         allow_outside):
-    from tacter_ctrl.anatomy import io_mesh
+    from tacter_ctrl.anatomy import io_mesh, io_volume
 
     has_mesh = "mesh" in sd
     has_map = "label_map" in sd
@@ -586,13 +586,7 @@ def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_map
         layer, value = vol.segments[seg]
     else:
         raise ScenarioError(src, where, "a label-map structure needs 'label' or 'segment'")
-    if not 0 <= layer < vol.labels.shape[0]:
-        raise ScenarioError(vol.source, "", f"segment layer {layer} does not exist (file has "
-                            f"{vol.labels.shape[0]}; structure {sd['name']!r})")
-    mask = vol.labels[layer] == value
-    if not mask.any():
-        raise ScenarioError(vol.source, "", f"label value {value} has no voxels (structure "
-                            f"{sd['name']!r}): check the label number or the segment name")
+    mask = io_volume.label_mask(vol, layer, value, sd["name"])
     affine = np.array(vol.affine, float)
     if vol.space != coords:
         flip = np.eye(4)
