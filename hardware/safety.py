@@ -11,8 +11,11 @@ signal, encoder counts outside the axis' travel or jumping faster than the axis 
 device time running backwards and an unknown device state latch a fault and refuse motion
 while they last. The tension ceiling is *predictive*: a tendon is stopped when the tension it
 will reach at rest (stopping distance at the acceleration limit and the sensor and motor lags,
-times the measured stiffness) reaches the ceiling less a margin; a tension above the ceiling
-makes the rig back that tendon off until it is below. Velocity commands are stopped at the
+times the measured stiffness) reaches the ceiling less a margin, while the tendon is demanded
+to pull; after that stop only releasing commands are accepted until the tension is below 95 %
+of the ceiling and the tendon no longer moves up, and a release in progress is never turned
+into a new fault. A tension above the ceiling makes the rig back that tendon off until it is
+below. Velocity commands are stopped at the
 soft travel limits with an event.
 """
 
@@ -357,7 +360,7 @@ class SafetySupervisor:
         if T < (1 - CEILING_MARGIN) * ceil:
             self._below[k] = x
         predicted = T
-        if v > 0:
+        if v > 0 and self._pulling(i, x):
             predicted = T + self._stiff[k] * (v * v / (2 * self._amax_axis[i]) + v * self._lag)
         if not self._over[k] and (predicted >= (1 - CEILING_MARGIN) * ceil or T > ceil):
             self._over[k] = True
@@ -365,7 +368,9 @@ class SafetySupervisor:
                     f"tension {T:.2f} N would reach {predicted:.2f} N at rest, the ceiling")
             self._event(t, FaultCode.TENSION_LIMIT, Severity.FAULT,
                         f"{name}: {what} {ceil:.2f} N; holding", name, T, ceil)
-        elif self._over[k] and T < 0.95 * ceil:
+        elif self._over[k] and T < 0.95 * ceil and v <= 0:
+            # released (or at rest) below 95 %: while it still decelerates upward after a
+            # stop, only releasing commands are accepted
             self._over[k] = False
         if T > ceil and t - self._release_t[k] > 0.1:
             # back off: to where it was last under the ceiling, at least by the excess
@@ -378,6 +383,19 @@ class SafetySupervisor:
             self._event(t, FaultCode.TENSION_LIMIT, Severity.WARNING,
                         f"{name}: backing the tendon off to {target * 1e3:.3f} mm (tension "
                         f"{T:.2f} N > {ceil:.2f} N)", name, T, ceil)
+
+    def _pulling(self, i: int, x: float) -> bool:
+        """Whether axis ``i`` (at ``x``, m) is demanded to pull its tendon further: a position
+        target above ``x``, a positive velocity, or no target yet. A tendon held or sent back
+        (a stop, a fault's hold, a releasing command) is decelerating into a release: its
+        predicted overshoot is no reason for a new fault, whose hold would only replace the
+        release with a stop where it is (above the ceiling the back-off still acts)."""
+        target = self.targets[i]
+        if not math.isfinite(target):
+            return True
+        if self.modes[i] == AxisMode.VELOCITY:
+            return target > 0
+        return target > x
 
     def _check_soft_limits(self, frame: RigFrame) -> None:
         """Velocity axes: stop at the soft limit (position setpoint there) with an event."""

@@ -67,6 +67,23 @@ def test_short_protocol_writes_table_plot_log_and_stops(short_run):
     assert len(rec.steps) >= sum(int(r["poses"]) for r in rows)   # + start and unload steps
 
 
+@pytest.mark.parametrize("steps", [3, pytest.param(4, marks=pytest.mark.slow), 8])
+def test_outer_bent_series_recovers_from_the_ceiling_stop(tmp_path, steps):
+    # Issue 13: with 3 or 4 steps the first outer step passes the ceiling (~1.1 mm) and the
+    # rig's predictive stop trips; the runner clears it and backs the tendon off, which used
+    # to re-trip the ceiling and end the run in a TENSION_LIMIT hold (exit 2). With 8 steps
+    # the runner's own prediction (from the released pose and the first step) stops first.
+    # (4 steps takes the path of 3, so it is in the slow tier.)
+    out = _protocol(tmp_path / "out", "--configs", "OB-IF-R", "--steps", str(steps),
+                   "--no-unload")
+    stops = {s["axis"]: s for s in json.loads((out / "summary.json").read_text())["stops"]}
+    assert set(stops) == {"outer", "inner_right"}
+    assert stops["outer"]["reached_mm"] < 7.0 / steps * 2
+    if steps == 8:
+        assert stops["outer"]["reason"] == "tension ceiling" and stops["outer"]["steps"] == 1
+    assert stops["inner_right"]["steps"] >= 1
+
+
 @pytest.fixture(scope="module")
 def result(run_dir, robot):
     rec = load_recording(run_dir / "experiment.mcap", robot)

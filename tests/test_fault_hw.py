@@ -190,6 +190,48 @@ def test_above_the_ceiling_the_rig_backs_the_tendon_off(robot, model_plant):
             rig.command(positions={"outer": 2e-3})
 
 
+def test_release_right_after_a_predictive_stop_is_not_refaulted(robot, model_plant):
+    # Issue 13: the protocol runner clears the fault the moment the predictive ceiling stops a
+    # tendon and sends it back; the tendon is still decelerating upward (v > 0, so the
+    # prediction is above the ceiling's margin). A raising command must still be refused, a
+    # releasing one accepted, and the release must not trip a new FAULT (whose hold would stop
+    # the release where it is).
+    with SimulatedRig(robot, plant=model_plant) as rig:
+        ceil = rig.cfg.tension_ceiling("outer")
+        rig.command(positions={"outer": 3e-3})
+        for _ in range(400):
+            rig.wait(0.01)
+            if rig.fault is not None:
+                break
+        trip = rig.fault
+        assert trip is not None and trip.code == FaultCode.TENSION_LIMIT
+        assert trip.severity == Severity.FAULT and "would reach" in trip.message
+        rig.events()
+        rig.clear_faults()
+        x = rig.read().position("outer")
+        with pytest.raises(SafetyViolation) as exc:
+            rig.command(positions={"outer": x + 1e-4})
+        assert exc.value.event.code == FaultCode.TENSION_LIMIT
+        assert "only releasing" in exc.value.event.message
+        rig.command(positions={"outer": 0.0})                    # releasing: accepted
+        assert rig.events()[-1].code == FaultCode.TENSION_LIMIT  # (the refusal, logged)
+        peak = 0.0
+        for _ in range(150):
+            rig.wait(0.01)
+            peak = max(peak, rig.true_tensions[0])
+        assert rig.fault is None, rig.fault
+        assert not [e for e in rig.events() if e.severity >= Severity.FAULT]
+        assert peak < ceil
+        f = rig.read()
+        assert f.position("outer") < x - 0.3e-3 and f.tension("outer") < 0.9 * ceil
+        rig.command(positions={"outer": 3e-3})                   # pulling again: tripped again
+        for _ in range(400):
+            rig.wait(0.01)
+            if rig.fault is not None:
+                break
+        assert rig.fault is not None and rig.fault.code == FaultCode.TENSION_LIMIT
+
+
 # -- velocity commands stop at the soft limits -----------------------------------------------
 @pytest.mark.parametrize("axis, start, speed", [("inner_translation", 29.5e-3, 1e-3),
                                                 ("base_insertion", 39.0e-3, 5e-3),

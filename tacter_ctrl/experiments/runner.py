@@ -191,12 +191,19 @@ class _Runner:
         j = self.tendon_axes.index(axis)
         ceiling = self.ceiling[axis] * self.p.ceiling_margin
         step = target / self.p.steps
+        ia = self.axes.index(axis)
+        # the pose the series starts from (tendon released): with the first step it gives the
+        # first secant, so a series whose second step would pass the ceiling stops before it
+        base = self.steps[-1] if self.steps else None
         recs, reason = [], "max stroke"
         for k in range(1, self.p.steps + 1):
             s = k * step
-            if len(recs) >= 2:
-                a, b = recs[-2], recs[-1]
-                ds = b.setpoints[self.axes.index(axis)] - a.setpoints[self.axes.index(axis)]
+            pair = recs[-2:] if len(recs) >= 2 else [base, *recs]
+            if len(pair) == 2 and pair[0] is None:
+                pair = []
+            if len(pair) == 2 and np.isfinite(pair[0].tensions[j]):
+                a, b = pair
+                ds = b.setpoints[ia] - a.setpoints[ia]
                 slope = (b.tensions[j] - a.tensions[j]) / ds if ds > 0 else 0.0
                 if b.tensions[j] + max(slope, 0.0) * step > ceiling:
                     reason = "tension ceiling"
@@ -232,6 +239,11 @@ class _Runner:
         self.rig.clear_faults()
         back = recs[-1].setpoints[self.axes.index(axis)] if recs else 0.0
         self._move({axis: back})
+        if self.rig.fault is not None:
+            f = self.rig.fault
+            raise ExperimentError(f"the rig faulted again while backing {axis} off to "
+                                  f"{back * 1e3:.3f} mm ({f.code.name}: {f.message}); "
+                                  "check the drive and the tension sensor")
 
     def _unload(self, conf: Configuration, axis: str, recs: list, phase: str) -> None:
         j = self.tendon_axes.index(axis)
