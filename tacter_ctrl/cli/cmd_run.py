@@ -26,6 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_rig_args(p, truth=True)
 
     p.add_argument("--open-loop", action="store_true", help="no tracker, open loop")
+    p.add_argument("--log", help="telemetry log of the execution (.mcap): frames, commands, "
+                   "events")
     add_planning_args(p)
     p.set_defaults(func=run)
 
@@ -60,8 +62,12 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     say(f"executing on {where} ({result.plan.trajectory.duration:.1f} s of rig time, "
         f"{'open' if open_loop else 'closed'} loop)")
     last = [-1]
+    from tacter_ctrl.cli.interrupt import Interrupts
+
+    intr = Interrupts()
 
     def progress(f):
+        intr.check()            # a Ctrl-C lost in a finaliser stops the run here
         pct = int(f * 10)
         if pct != last[0]:
             last[0] = pct
@@ -73,6 +79,7 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     from tacter_ctrl.control.engine import prepare_run, run_prepared
 
     rig = make_rig(rig_spec, robot, cfg, seed=sim_seed, sim={"dt": sim_dt},
+                   log=getattr(args, "log", None),
                    initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
     tracker = make_tracker(tracker_spec, rig, seed=sim_seed + 1,
                            registration=getattr(args, "registration", None), robot=robot,
@@ -81,7 +88,7 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     # device's heartbeat watchdog is armed
     prep = prepare_run(result.plan, rig, model, tracker=tracker, closed_loop=not open_loop,
                        scenario=problem.scenario)
-    with rig:
+    with intr, rig:
         if tracker is not None:
             tracker.connect()
         try:

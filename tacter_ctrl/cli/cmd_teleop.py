@@ -44,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ui", action="store_true", help="terminal UI with a scripted input too")
     p.add_argument("--robot", help="robot file (default: shipped TACTER)")
     p.add_argument("--seed", type=int, default=0, help="simulation seed")
+    p.add_argument("--log", help="telemetry log (.mcap): frames, commands, events")
     p.add_argument("--translation", type=float, default=20.0,
                    help="start inner translation, mm (a straight robot cannot move sideways)")
     p.add_argument("--insertion", type=float, default=0.0, help="start base insertion, mm")
@@ -147,24 +148,23 @@ def run(args) -> int:
         pose = None if scenario is None else scenario.entry.base_pose(0.0, 0.0)
         bridge = IGTLBridge(host, port, anatomy_T_base=pose).connect()
     opts = TeleopOptions(input_timeout=args.timeout)
-    rig = make_rig(rig_spec, robot, cfg, seed=args.seed, initial_positions=start)
+    rig = make_rig(rig_spec, robot, cfg, seed=args.seed, log=args.log,
+                   initial_positions=start)
     tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1,
                            registration=args.registration, robot=robot)
     # built before the rig connects: its set-up must not run while a serial device's
     # heartbeat watchdog is armed (the device held before the first tick)
     session = TeleopSession(rig, model, tracker, scenario, source, opts, bridge=bridge)
-    with rig, tracker:
-        try:
-            if keyboard or args.ui:
-                import curses
+    from tacter_ctrl.cli.interrupt import Interrupts
 
-                try:
-                    curses.wrapper(_ui, session, keys if keyboard else None, args.duration)
-                except curses.error as exc:
-                    raise InputError(f"the terminal UI could not start ({exc}); check TERM, or "
-                                     "use --input script:FILE for a headless session") from None
-            else:
-                _headless(session, args.duration)
+    with Interrupts() as intr, rig, tracker:
+        try:
+            _session(session, keyboard, keys, args, intr)
+        except BaseException:
+            # Ctrl-C (KeyboardInterrupt) or a bug: hold where the robot is, logged as a stop,
+            # before the rig and its log close (main() prints the one line and exits 130)
+            _stop_quietly(rig)
+            raise
         finally:
             if bridge is not None:
                 bridge.close()
@@ -178,11 +178,33 @@ def run(args) -> int:
     return 1 if any("fault" in f for f in session.faults) else 0
 
 
-def _headless(session, duration) -> None:
+def _stop_quietly(rig) -> None:
+    try:
+        rig.stop()
+    except Exception:      # noqa: BLE001 - already faulted or the link is gone: it holds
+        pass
+
+
+def _session(session, keyboard: bool, keys: list, args, intr) -> None:
+    """The session's loop: the terminal UI or headless; ``intr.check()`` every tick."""
+    if keyboard or args.ui:
+        import curses
+
+        try:
+            curses.wrapper(_ui, session, keys if keyboard else None, args.duration, intr)
+        except curses.error as exc:
+            raise InputError(f"the terminal UI could not start ({exc}); check TERM, or use "
+                             "--input script:FILE for a headless session") from None
+    else:
+        _headless(session, args.duration, intr)
+
+
+def _headless(session, duration, intr) -> None:
     session.start()
     nxt = [0.0]
 
     def show(st):
+        intr.check()
         if st.t >= nxt[0]:
             nxt[0] = st.t + 0.5
             c, k = st.clearance, st.critical
@@ -217,7 +239,7 @@ def _key_name(curses, ch: int) -> str:
         return ""
 
 
-def _ui(stdscr, session, keys, duration) -> None:
+def _ui(stdscr, session, keys, duration, intr) -> None:
     import curses
 
     curses.curs_set(0)
@@ -228,6 +250,7 @@ def _ui(stdscr, session, keys, duration) -> None:
     wall0, sim0 = time.perf_counter(), session.rig.now()
     next_draw = 0.0
     while True:
+        intr.check()
         while True:
             ch = stdscr.getch()
             if ch == -1:
