@@ -273,13 +273,13 @@ def _in_process_registered(plan, robot, model, rig_cfg, seed=3):
             return execute_plan(plan, srig, model, tracker=st)
 
 
-def _short_plan_file(model, path):
-    """A paper configuration (OS-IN-L, 1.5 s) as a plan file of the shipped robot."""
+def _short_plan_file(model, path, duration=1.5):
+    """A paper configuration (OS-IN-L, ``duration`` s) as a plan file of the shipped robot."""
     from tacter_ctrl.experiments.trajectories import paper_configurations
     from tacter_ctrl.plans.files import save_plan
     from tacter_ctrl.plans.types import Plan, PlanStats
 
-    traj = paper_configurations(model, n_poses=6, duration=1.5, only=("OS-IN-L",))[
+    traj = paper_configurations(model, n_poses=6, duration=duration, only=("OS-IN-L",))[
         "OS-IN-L"].trajectory
     src = str(getattr(model.robot, "source", "") or "")
     plan = Plan("", "point", np.asarray(traj.tip[-1], dtype=float), src, "paper", 0, True,
@@ -445,7 +445,9 @@ def test_sigint_during_a_bench_run_holds_and_leaves_a_readable_log(bench, tmp_pa
     """Ctrl-C (SIGINT) to ``tacter execute`` over the serial rig mid-run: exit 130 with one
     line, the host's STOP in the telemetry log, and ``tacter log show`` reads the log."""
     pty, port, truth = bench
-    _short_plan_file(model, tmp_path / "plan.json")
+    # 8 s of plan: the SIGINT, 1 s after frames flow, must land mid-run (a 1.5 s plan could
+    # end first on a loaded machine, and the run then exited 0)
+    _short_plan_file(model, tmp_path / "plan.json", duration=8.0)
     log = tmp_path / "run.mcap"
     proc = subprocess.Popen(
         [sys.executable, "-m", "tacter_ctrl.cli.main", "execute", str(tmp_path / "plan.json"),

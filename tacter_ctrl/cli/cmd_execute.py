@@ -86,7 +86,12 @@ def run(args) -> int:
     if args.closed_loop and tracker_spec.kind == "none":
         raise InputError("--closed-loop needs the tracker; drop --no-tracker / --tracker none")
 
+    from tacter_ctrl.cli.interrupt import Interrupts
+
+    intr = Interrupts()
+
     def progress(f):
+        intr.check()            # a Ctrl-C lost in a finaliser stops the run here
         if sys.stderr.isatty():
             print(f"\rexecuting {f * 100:5.1f} %", end="", file=sys.stderr, flush=True)
 
@@ -100,7 +105,7 @@ def run(args) -> int:
     # device's heartbeat watchdog is armed
     prep = prepare_run(plan, rig, model, tracker=tracker, closed_loop=args.closed_loop,
                        scenario=scenario)
-    with rig:
+    with intr, rig:
         if tracker is not None:
             tracker.connect()
         try:
