@@ -114,16 +114,6 @@ def timed_classes():
     return TimedTracker, TimedRig
 
 
-def mounted_truth(srig) -> None:
-    """The simulated rig's true tip (so its tracker too) in the base as mounted, what a
-    registration gives on the bench: its base perturbation removed."""
-    Rb, pb = srig.plant.perturbation.base_transform()
-    nominal = srig.true_tip_pose
-
-    def mounted(t=None):
-        p, R = nominal(t)
-        return Rb.T @ (p - pb), Rb.T @ R
-    srig.true_tip_pose = mounted
 
 
 def report(args, rates, errs, gaps, read_lat, set_lat) -> None:
@@ -243,7 +233,7 @@ def main(argv: list[str]) -> int:
               f"samples read > 100 ms late {np.mean(np.array(rl) > 0.1) * 100:.1f} % "
               f"(n={len(rl)}); sample -> setpoint p95 "
               f"{np.percentile(sl, 95) * 1e3 if sl else float('nan'):.0f} ms", flush=True)
-        from hardware.sim_rig import SimulatedRig
+        from hardware.sim_rig import SimulatedRig, report_true_tip_in_mounted_base
         from hardware.sim_tracker import SimulatedTracker
         from tacter_ctrl.control.executor import execute_plan
 
@@ -251,7 +241,7 @@ def main(argv: list[str]) -> int:
             for registered in (False, True):
                 with Ticker() as tick, SimulatedRig(robot, cfg, seed=3 + rep) as srig:
                     if registered:
-                        mounted_truth(srig)
+                        report_true_tip_in_mounted_base(srig)
                     with SimulatedTracker(srig, seed=4 + rep) as st:
                         r = execute_plan(plan, srig, model, tracker=st)
                 key = "in-process, registered" if registered else "in-process"

@@ -229,3 +229,16 @@ class SimulatedRig(Rig):
             hit = self.plant.tip_pose(T, trans, base)
             self._pose_cache[key] = hit
         return hit[0].copy(), hit[1].copy()
+
+
+def report_true_tip_in_mounted_base(rig: SimulatedRig) -> None:
+    """Make ``rig.true_tip_pose`` (and so its simulated tracker) report in the base *as
+    mounted*, what a registration recovers on the bench: the truth perturbation's base
+    transform removed. For comparing an in-process run with a registered bench run."""
+    Rb, pb = rig.plant.perturbation.base_transform()
+    nominal = rig.true_tip_pose
+
+    def mounted(t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        p, R = nominal(t)
+        return Rb.T @ (p - pb), Rb.T @ R
+    rig.true_tip_pose = mounted  # type: ignore[method-assign]

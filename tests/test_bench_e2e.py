@@ -257,18 +257,12 @@ def _in_process_registered(plan, robot, model, rig_cfg, seed=3):
     perturbation removed). Without it the simulated tracker reads in the nominal base, and its
     0.4 mm axial mount offset stays in every error of a plan at the insertion and translation
     lower limits (nothing can retract): that was the 0.35 mm bench vs in-process gap."""
-    from hardware.sim_rig import SimulatedRig
+    from hardware.sim_rig import SimulatedRig, report_true_tip_in_mounted_base
     from hardware.sim_tracker import SimulatedTracker
     from tacter_ctrl.control.executor import execute_plan
 
     with SimulatedRig(robot, rig_cfg, seed=seed) as srig:
-        Rb, pb = srig.plant.perturbation.base_transform()
-        nominal = srig.true_tip_pose
-
-        def mounted(t=None):
-            p, R = nominal(t)
-            return Rb.T @ (p - pb), Rb.T @ R
-        srig.true_tip_pose = mounted
+        report_true_tip_in_mounted_base(srig)
         with SimulatedTracker(srig, seed=seed + 1) as st:
             return execute_plan(plan, srig, model, tracker=st)
 
