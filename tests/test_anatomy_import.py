@@ -34,7 +34,8 @@ def _masks(flip=False):
     car_l = ((x - side * 16) ** 2 + (y + 66) ** 2 < 4) & (z > -15) & (z < 20)
     car_r = ((x + side * 16) ** 2 + (y + 66) ** 2 < 4) & (z > -15) & (z < 20)
     optic = ((x + 5) ** 2 + (z - 20) ** 2 < 2) & (y > -75) & (y < -60)
-    skin = (y > 5)
+    # the face's skin: a 3 mm layer at y 0..3 with the nostril open around the entry line
+    skin = (y > 0) & (y < 3) & ((x - 6) ** 2 + z ** 2 > 16)
     return {"nasal_cavity_right": cav, "sphenoid_sinus": sinus,
             "internal_carotid_artery_left": car_l, "internal_carotid_artery_right": car_r,
             "optic_nerve_left": optic, "skin": skin}
@@ -77,8 +78,11 @@ def test_import_totalsegmentator_folder_then_check(tmp_path, capsys):
     code = main(["scenario", "import", str(src), "-o", str(out), "--markups",
                  str(_markups(tmp_path / "points.mrk.json"))])
     assert code == 0
-    err = capsys.readouterr().err
+    cap = capsys.readouterr()
+    err = cap.err
     assert "flip" not in err and "skin" in err           # the skin is skipped, said so
+    assert "approach region: cut from 'skin'" in cap.out  # ... and the approach cut from it
+    assert "crosses the entry line" not in err
     sc = load_scenario(out / "scenario.yaml")
     roles = {s.name: s.role for s in sc.structures}
     assert roles["internal_carotid_artery_left"] == "critical"

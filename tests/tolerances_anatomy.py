@@ -41,3 +41,8 @@ OPENING_SEARCH_MM = 1.0
 #: Connectivity lattice of the sealed-target check (tacter_ctrl.anatomy.edits.SEAL_SPACING),
 #: mm: an opening within about one lattice step of the body's size may be called either way.
 SEAL_LATTICE_MM = 1.0
+#: Narrowest distance from the entry line to a derived approach region's edge against the
+#: nostril's closed-form radius, mm: the region's edge is the skin label's voxel staircase
+#: (half the 0.5 mm skin voxel's diagonal, 0.43 mm) sampled on 0.2 mm region voxels (one
+#: voxel, 0.2 mm).
+APPROACH_NARROWEST = 0.5 * math.sqrt(3.0) * 0.5 + 0.2

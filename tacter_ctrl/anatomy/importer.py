@@ -28,6 +28,7 @@ import os
 import re
 import shutil
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -78,12 +79,19 @@ class ImportResult:
     structures : dict[str, str] — structure name -> role.
     skipped : list of str — segments with no role (named in ``warnings``).
     warnings : list of str — orientation and naming problems, for people.
+    approach : dict
+        How the approach region was made: ``source`` (``"default"`` or what it was cut from:
+        ``"skin 'skin'"``, ``"CT air below -400 HU"``) and, when derived,
+        ``clear_length_mm`` (the entry line's free length out of the patient),
+        ``narrowest_mm`` / ``narrowest_at_mm`` (least distance from the entry line to the
+        region's edge over the checked shaft, and where, out from the entry).
     """
 
     path: Path
     structures: dict = field(default_factory=dict)
     skipped: list = field(default_factory=list)
     warnings: list = field(default_factory=list)
+    approach: dict = field(default_factory=dict)
 
 
 def role_for(name: str, snomed: str | None = None) -> str | None:
@@ -112,6 +120,8 @@ class _Segment:
     layer: int
     snomed: str | None
     centroid: np.ndarray   # RAS mm
+    #: () -> (mask (I, J, K) bool, voxel -> RAS mm affine (4, 4)): the voxels, read again
+    load: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
 
 
 def _nrrd_segments(path: Path, warnings: list) -> tuple[list[_Segment], dict]:
@@ -132,10 +142,12 @@ def _nrrd_segments(path: Path, warnings: list) -> tuple[list[_Segment], dict]:
         # Slicer's terminology entry: category code first, then the type code
         tags[name] = codes[1] if len(codes) > 1 else (codes[0] if codes else None)
         i += 1
+    ras = vol.affine if vol.space == "RAS" else np.diag([-1.0, -1.0, 1.0, 1.0]) @ vol.affine
     segs = []
     for name, (layer, value) in vol.segments.items():
         c = _centroid_ras(vol.labels[layer] == value, vol.affine, vol.space)
-        segs.append(_Segment(name, "seg", value, layer, tags.get(name), c))
+        segs.append(_Segment(name, "seg", value, layer, tags.get(name), c,
+                             lambda layer=layer, value=value: (vol.labels[layer] == value, ras)))
     return segs, {"seg": path}
 
 
@@ -164,9 +176,18 @@ def _nifti_folder_segments(folder: Path, warnings: list) -> tuple[list[_Segment]
             continue
         key = _slug(name)
         maps[key] = p
-        segs.append(_Segment(name, key, 1, 0, None,
-                             _centroid_ras(mask, np.asarray(img.affine, float), "RAS")))
+        aff = np.asarray(img.affine, float)
+        segs.append(_Segment(name, key, 1, 0, None, _centroid_ras(mask, aff, "RAS"),
+                             lambda p=p: _nifti_mask(p)))
     return segs, maps
+
+
+def _nifti_mask(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    import nibabel as nib
+
+    img = nib.load(str(path))
+    data = np.asarray(img.dataobj)
+    return (data[..., 0] if data.ndim == 4 else data) > 0, np.asarray(img.affine, float)
 
 
 def _ct_airway(ct: Path, entry: np.ndarray, segs: list[_Segment], hu: float,
@@ -197,13 +218,21 @@ def _ct_airway(ct: Path, entry: np.ndarray, segs: list[_Segment], hu: float,
                             "nostril or give --hu")
     comp, _ = ndimage.label(air)
     mask = comp == comp[tuple(seed)]
-    out = nib.Nifti1Image(mask.astype(np.uint8), aff)
-    out.set_qform(aff, code=1)
-    out.set_sform(aff, code=1)
-    nib.save(out, str(out_file))
+    _save_mask(mask, aff, out_file)
     warnings.append(f"{ct.name}: airway = {int(mask.sum())} voxels below {hu:g} HU connected "
                     "to the entry")
-    return _Segment("airway_ct", "airway_ct", 1, 0, None, _centroid_ras(mask, aff, "RAS"))
+    return _Segment("airway_ct", "airway_ct", 1, 0, None, _centroid_ras(mask, aff, "RAS"),
+                    lambda: _nifti_mask(out_file))
+
+
+def _save_mask(mask: np.ndarray, affine: np.ndarray, path: Path) -> None:
+    """A bool mask as a uint8 NIfTI label map (voxel -> RAS mm ``affine``)."""
+    import nibabel as nib
+
+    out = nib.Nifti1Image(mask.astype(np.uint8), affine)
+    out.set_qform(affine, code=1)
+    out.set_sform(affine, code=1)
+    nib.save(out, str(path))
 
 
 def _centroid_ras(mask: np.ndarray, affine: np.ndarray, space: str) -> np.ndarray:
@@ -267,6 +296,106 @@ def orientation_warnings(segs: list[_Segment], entry: np.ndarray,
     return out
 
 
+# --------------------------------------------------------------------------- approach
+#: Segment name words of the patient's outline (skin / body / face): the tissue the approach
+#: region in front of the nostril is cut from.
+OUTLINE_WORDS = ("skin", "body", "face")
+
+
+def _voxel_lookup(mask: np.ndarray, affine_mm: np.ndarray, what: str):
+    """points (n, 3) m -> (n,) bool: in a True voxel (nearest; beyond the volume False)."""
+    from tacter_ctrl.anatomy.voxel_sdf import VoxelMask
+
+    a = np.array(affine_mm, float)
+    a[:3, :] *= 1e-3
+    try:
+        return VoxelMask(np.asarray(mask, bool), a, what).contains
+    except ValueError as exc:
+        raise ScenarioError(what, "", str(exc)) from exc
+
+
+def _approach(entry_doc: dict, segs: list[_Segment], chosen: dict, ct: Path | None, hu: float,
+              out_file: Path, warnings: list) -> tuple[dict | None, dict]:
+    """The approach region cut from the skin / body segments and the CT's tissue
+    (:func:`~tacter_ctrl.anatomy.approach.derive_approach`), written to ``out_file``.
+
+    Returns the scenario's structure entry (None: keep the default ``approach:`` block) and
+    the report (:attr:`ImportResult.approach`)."""
+    from tacter_ctrl.anatomy.approach import SHAFT_CHECKED, derive_approach
+    from tacter_ctrl.anatomy.clearance import SHAFT_RADIUS
+    from tacter_ctrl.anatomy.scenario import (
+        APPROACH_DEFAULTS_MM,
+        APPROACH_NAME,
+        DEFAULT_MARGIN_MM,
+        _entry,
+    )
+
+    outline = [sg for sg in segs if any(w in sg.name.lower() for w in OUTLINE_WORDS)
+               and sg.load is not None]
+    d = APPROACH_DEFAULTS_MM
+    default = (f"the default cylinder on the entry line ({d['length_mm']:g} mm out, "
+               f"{d['radius_mm']:g} mm radius)")
+    if not outline and ct is None:
+        warnings.append(f"no skin or body segment (a name with {', '.join(OUTLINE_WORDS)}) and "
+                        f"no --ct: the approach region in front of the nostril is {default}, "
+                        "not checked against the face; add the skin segment or the CT")
+        return None, {"source": "default"}
+    tissue = [_voxel_lookup(*sg.load(), sg.name) for sg in outline]
+    names = [sg.name for sg in outline]
+    if ct is not None:
+        import nibabel as nib
+
+        img = nib.load(str(ct))
+        tissue.append(_voxel_lookup(np.asarray(img.dataobj) >= hu, img.affine, str(ct)))
+        names.append(f"CT at or above {hu:g} HU")
+    lumens = [_voxel_lookup(*sg.load(), sg.name) for sg in segs
+              if chosen.get(_slug(sg.name)) == "free_space" and sg.load is not None]
+
+    def blocked(p: np.ndarray) -> np.ndarray:
+        b = np.zeros(len(p), bool)
+        for f in tissue:
+            b |= f(p)
+        for f in lumens:        # where the segmentation says airway, it is air
+            b &= ~f(p)
+        return b
+
+    entry = _entry(entry_doc, "markups")
+    what = " and ".join(f"'{n}'" if not n.startswith("CT") else n for n in names)
+    region = derive_approach(entry.base_pose(0.0, 0.0), blocked, length=d["length_mm"] * 1e-3,
+                             depth=d["depth_mm"] * 1e-3, radius=d["radius_mm"] * 1e-3)
+    if region is None:
+        warnings.append(f"the entry point {np.round(entry.point * 1e3, 1).tolist()} mm and the "
+                        f"1 mm in front of it lie in {what}: the approach region is {default}; "
+                        "move the entry markup into the nostril")
+        return None, {"source": "default"}
+    if APPROACH_NAME in chosen:
+        raise ScenarioError(APPROACH_NAME, "", f"a segment is called {APPROACH_NAME!r}, the name "
+                            f"of the derived approach region: give --role {APPROACH_NAME}=skip "
+                            "or rename it")
+    aff = np.array(region.affine)
+    aff[:3, :] *= 1e3
+    _save_mask(region.mask, aff, out_file)
+    report = {"source": what, "clear_length_mm": round(region.clear_length * 1e3, 2),
+              "narrowest_mm": round(region.narrowest * 1e3, 2),
+              "narrowest_at_mm": round(region.narrowest_at * 1e3, 2)}
+    if region.clear_length < SHAFT_CHECKED:
+        warnings.append(f"{what} crosses the entry line {region.clear_length * 1e3:.1f} mm in "
+                        "front of the entry: a straight shaft passes through the face there "
+                        f"(the planner checks {SHAFT_CHECKED * 1e3:g} mm); check the entry markup "
+                        "and the insertion direction")
+    need = SHAFT_RADIUS + DEFAULT_MARGIN_MM["free_space"] * 1e-3
+    if region.narrowest < need:
+        warnings.append(f"the approach region is {region.narrowest * 1e3:.2f} mm from the entry "
+                        f"line {region.narrowest_at * 1e3:.1f} mm in front of the entry: the "
+                        f"shaft needs {need * 1e3:.2f} mm (radius + margin); a straight "
+                        "insertion will not pass")
+    struct = {"name": APPROACH_NAME, "role": "free_space", "label_map": APPROACH_NAME,
+              "label": 1,
+              "description": f"free space in front of the nostril: {default} less {what}, "
+                             "connected to the entry (derived by tacter scenario import)"}
+    return struct, report
+
+
 # ---------------------------------------------------------------------------- import
 def import_scenario(source: str | Path | None, output: str | Path, *, markups: str | Path,
                     name: str | None = None, roles: dict | None = None,
@@ -295,13 +424,12 @@ def import_scenario(source: str | Path | None, output: str | Path, *, markups: s
     ScenarioError : unreadable input, no free space or no entry, or a scenario that does not
         load (the output folder is then left untouched).
     """
-    ct_dir = Path(tempfile.mkdtemp(prefix=".ct-airway.")) if ct is not None else None
+    work = Path(tempfile.mkdtemp(prefix=".tacter-import."))
     try:
         return _import(source, output, markups=markups, name=name, roles=roles, robot=robot,
-                       force=force, ct=ct, hu=hu, ct_dir=ct_dir)
+                       force=force, ct=ct, hu=hu, work=work)
     finally:
-        if ct_dir is not None:
-            shutil.rmtree(ct_dir, ignore_errors=True)
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def _structures(segs: list[_Segment], roles: dict) -> tuple[list, dict, list]:
@@ -352,8 +480,8 @@ def _write_folder(doc: dict, maps: dict, robot_src: Path, output: Path) -> None:
 
 
 def _import(source, output, *, markups, name, roles, robot, force, ct, hu,
-            ct_dir) -> ImportResult:
-    """:func:`import_scenario` (``ct_dir``: a temporary folder for the CT airway)."""
+            work) -> ImportResult:
+    """:func:`import_scenario` (``work``: a temporary folder for derived label maps)."""
 
     source = Path(source) if source is not None else None
     output = Path(output)
@@ -377,7 +505,7 @@ def _import(source, output, *, markups, name, roles, robot, force, ct, hu,
     entry_key = next((k for k in points if k.lower() in _ENTRY_LABELS), next(iter(points)))
     entry = points.pop(entry_key)
     if ct is not None:
-        ct_file = ct_dir / "airway_ct.nii.gz"
+        ct_file = work / "airway_ct.nii.gz"
         segs = [*segs, _ct_airway(Path(ct), entry, segs, float(hu), ct_file, warnings)]
         maps = {**maps, "airway_ct": ct_file}
         roles = {"airway_ct": "free_space", **dict(roles or {})}
@@ -399,6 +527,16 @@ def _import(source, output, *, markups, name, roles, robot, force, ct, hu,
     up = np.array([0.0, 0.0, 1.0]) if abs(direction[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
     robot_src = Path(robot) if robot is not None else \
         Path(__file__).resolve().parents[2] / "scenarios" / "robots" / "tacter.yaml"
+    entry_doc = {"point_mm": [round(float(x), 3) for x in entry],
+                 "direction": [round(float(x), 6) for x in direction],
+                 "roll_reference": [float(x) for x in up], "insertion_mm": [0.0, 45.0]}
+    approach, approach_report = _approach(entry_doc, segs, chosen,
+                                          Path(ct) if ct is not None else None, float(hu),
+                                          work / "approach.nii.gz", warnings)
+    if approach is not None:
+        structures = [*structures, approach]
+        chosen = {**chosen, approach["name"]: "free_space"}
+        maps = {**maps, approach["name"]: work / "approach.nii.gz"}
     doc = {
         "name": name or output.name, "units": "mm", "coordinates": "RAS",
         "description": "imported from "
@@ -407,13 +545,12 @@ def _import(source, output, *, markups, name, roles, robot, force, ct, hu,
         "robot": robot_src.name,
         "label_maps": {k: {"file": f"labels/{Path(p).name}"} for k, p in maps.items()},
         "structures": structures,
-        "entry": {"point_mm": [round(float(x), 3) for x in entry],
-                  "direction": [round(float(x), 6) for x in direction],
-                  "roll_reference": [float(x) for x in up], "insertion_mm": [0.0, 45.0]},
-        # segmentations stop at the skin: free space for the shaft in front of the nostril
-        "approach": {"length_mm": 40.0, "depth_mm": 5.0, "radius_mm": 5.0},
+        "entry": entry_doc,
         "targets": [{"name": _slug(k), "point_mm": [round(float(x), 3) for x in p]}
                     for k, p in points.items()],
     }
+    if approach is None:
+        # segmentations stop at the skin: free space for the shaft in front of the nostril
+        doc["approach"] = {"length_mm": 40.0, "depth_mm": 5.0, "radius_mm": 5.0}
     _write_folder(doc, maps, robot_src, output)
-    return ImportResult(output / "scenario.yaml", chosen, skipped, warnings)
+    return ImportResult(output / "scenario.yaml", chosen, skipped, warnings, approach_report)

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from tacter_ctrl.anatomy.approach import approach_lattice
 from tacter_ctrl.anatomy.errors import ScenarioError
 from tacter_ctrl.anatomy.sdf import inside_mesh as _inside_mesh
 from tacter_ctrl.anatomy.voxel_sdf import VoxelMask
@@ -629,17 +630,15 @@ APPROACH_NAME = "approach"
 #: front of the entry (25 mm); reaching 5 mm into the patient so it joins the airway; 5 mm
 #: radius (the 1.97 mm shaft, its 0.5 mm margin and room to roll and tilt).
 APPROACH_DEFAULTS_MM = {"length_mm": 40.0, "depth_mm": 5.0, "radius_mm": 5.0}
-#: Voxel size of the approach region, m.
-APPROACH_VOXEL = 0.2e-3
 
 
 def _approach_structure(spec: Any, entry: Entry, src: str) -> Structure:
     """The free space in front of the nostril the shaft occupies (segmentations stop at the
     skin): a cylinder on the entry line from ``length_mm`` outside the entry point to
     ``depth_mm`` inside it, of ``radius_mm``; a free-space lumen joined to the airway by the
-    union of free spaces. Voxels of :data:`APPROACH_VOXEL` in the entry frame (its distance
-    grid comes from the fast voxel path: a mesh grid of this thin cylinder costs ~1 M exact
-    queries)."""
+    union of free spaces. Voxels of :data:`~tacter_ctrl.anatomy.approach.APPROACH_VOXEL`
+    in the entry frame (its distance grid comes from the fast voxel path: a mesh grid of this
+    thin cylinder costs ~1 M exact queries)."""
     if spec is True:
         spec = {}
     f = Fields(src, "approach", spec, (), {"length_mm", "depth_mm", "radius_mm", "margin_mm"},
@@ -655,16 +654,7 @@ def _approach_structure(spec: Any, entry: Entry, src: str) -> Structure:
     if radius <= margin:
         f.fail("radius_mm", f"{radius * 1e3:g} mm leaves no room inside its {margin * 1e3:g} "
                "mm margin: give a radius larger than the shaft radius plus the margin")
-    h = APPROACH_VOXEL
-    nr = int(np.ceil(radius / h)) + 2
-    i = np.arange(-nr, nr + 1) * h
-    zk = np.arange(int(np.floor(-length / h)) - 2, int(np.ceil(depth / h)) + 3) * h
-    xx, yy, zz = np.meshgrid(i, i, zk, indexing="ij", sparse=True)
-    mask = (xx ** 2 + yy ** 2 <= radius ** 2) & (zz >= -length) & (zz <= depth)
-    pose = entry.base_pose(0.0, 0.0)
-    affine = np.eye(4)
-    affine[:3, :3] = pose[:3, :3] * h
-    affine[:3, 3] = entry.point + pose[:3, :3] @ np.array([i[0], i[0], zk[0]])
+    mask, affine = approach_lattice(entry.base_pose(0.0, 0.0), length, depth, radius)
     vm = VoxelMask(np.ascontiguousarray(mask), affine, f"{src}#approach")
     return Structure(name=APPROACH_NAME, role="free_space", margin=margin, vertices=None,
                      faces=None, source=f"{src}#approach", volume=vm)

@@ -80,6 +80,13 @@ def _run_import(args) -> int:
         print(f"warning: {w}", file=sys.stderr)
     for name, role in res.structures.items():
         print(f"  {name:32s} {role}")
+    ap = res.approach
+    if ap.get("source", "default") == "default":
+        print("approach region: the default cylinder on the entry line")
+    else:
+        print(f"approach region: cut from {ap['source']}; the entry line free for "
+              f"{ap['clear_length_mm']:.1f} mm in front of the entry, narrowest "
+              f"{ap['narrowest_mm']:.2f} mm from it at {ap['narrowest_at_mm']:.1f} mm")
     print(res.path)
     return 0
 
