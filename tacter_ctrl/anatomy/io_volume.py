@@ -60,6 +60,15 @@ def read_seg_nrrd(path: str | Path) -> LabelVolume:
         data, header = nrrd.read(str(path))
     except Exception as exc:
         raise ScenarioError(str(path), "", f"cannot read NRRD ({exc})") from exc
+    affine, space, segments, layered = _nrrd_geometry(header, path, data.ndim)
+    return LabelVolume(np.asarray(data if layered else data[None]), affine, space, segments,
+                       str(path))
+
+
+def _nrrd_geometry(header: dict, path: Path, ndim: int
+                   ) -> tuple[np.ndarray, str, dict[str, tuple[int, int]], bool]:
+    """Affine, space, segment table and whether the data are layered (4-D) from an NRRD
+    header; the data's dimension ``ndim``."""
     space_name = str(header.get("space", "left-posterior-superior")).lower()
     if space_name not in _NRRD_SPACES:
         raise ScenarioError(str(path), "space", f"unsupported NRRD space {space_name!r}: "
@@ -72,13 +81,10 @@ def read_seg_nrrd(path: str | Path) -> LabelVolume:
         raise ScenarioError(str(path), "space directions", "missing or malformed")
     spatial_rows = np.all(np.isfinite(directions), axis=1)
     directions = directions[spatial_rows]
-    if data.ndim == 3:
-        data = data[None]
-    elif data.ndim == 4 and spatial_rows.sum() == 3 and not spatial_rows[0]:
-        pass
-    else:
+    layered = ndim == 4 and spatial_rows.sum() == 3 and not spatial_rows[0]
+    if ndim != 3 and not layered:
         raise ScenarioError(str(path), "", f"expected a 3-D or layered 4-D label map, got "
-                            f"shape {data.shape}")
+                            f"sizes {list(header.get('sizes', []))}")
     try:
         origin = np.asarray(header.get("space origin", np.zeros(3)), dtype=float)
     except (TypeError, ValueError):
@@ -98,7 +104,7 @@ def read_seg_nrrd(path: str | Path) -> LabelVolume:
         layer = int(header.get(f"Segment{i}_Layer", 0))
         segments[name] = (layer, value)
         i += 1
-    return LabelVolume(np.asarray(data), affine, _NRRD_SPACES[space_name], segments, str(path))
+    return affine, _NRRD_SPACES[space_name], segments, layered
 
 
 def read_nifti_labels(path: str | Path, label_table: str | Path | None = None) -> LabelVolume:
@@ -126,6 +132,104 @@ def read_nifti_labels(path: str | Path, label_table: str | Path | None = None) -
     # integer maps keep their dtype (a 500^3 map as int64 is 1 GB and seconds to convert)
     labels = data if np.issubdtype(data.dtype, np.integer) else np.rint(data).astype(np.int32)
     return LabelVolume(labels[None], affine, "RAS", segments, str(path))
+
+
+@dataclass(frozen=True, eq=False)
+class LabelFile:
+    """A label-map file known from its header; its voxels are read on demand (:meth:`read`).
+
+    Opening a scenario reads only headers: on a cached reload the distance grids, view
+    surfaces and the masks' content hashes, boxes and voxel counts (memoised under
+    :attr:`stat_key`, see :class:`~tacter_ctrl.anatomy.voxel_sdf.MaskSource`) are enough.
+
+    Attributes
+    ----------
+    path : Path
+    affine : (4, 4) float — voxel index -> space coordinates, file unit.
+    space : str — ``"LPS"`` or ``"RAS"``.
+    segments : dict[str, tuple[int, int]] — segment name -> (layer, label value).
+    shape : (4,) int — (layers, I, J, K).
+    label_table : Path or None
+    stat_key : str
+        The file's identity when opened: resolved path, size, modification and change
+        times (ns), inode and device. A rewrite changes it (the change time even when the
+        modification time is set back).
+    """
+
+    path: Path
+    affine: np.ndarray
+    space: str
+    segments: dict
+    shape: tuple
+    label_table: Path | None
+    stat_key: str
+
+    @property
+    def source(self) -> str:
+        """The file, as error messages name it."""
+        return str(self.path)
+
+    def read(self) -> LabelVolume:
+        """All voxels (:func:`read_seg_nrrd` / :func:`read_nifti_labels`); refused when the
+        file changed since it was opened."""
+        if file_stat_key(self.path) != self.stat_key:
+            raise ScenarioError(str(self.path), "", "the label map changed since the scenario "
+                                "was loaded: load the scenario again")
+        low = self.path.name.lower()
+        vol = read_seg_nrrd(self.path) if low.endswith(".nrrd") else \
+            read_nifti_labels(self.path, self.label_table)
+        if tuple(vol.labels.shape) != tuple(self.shape):
+            raise ScenarioError(str(self.path), "", f"voxels {vol.labels.shape} do not match "
+                                f"the header {self.shape}: load the scenario again")
+        return vol
+
+    def mask(self, layer: int, value: int, structure: str | None = None) -> np.ndarray:
+        """(I, J, K) bool: the voxels of one label (:func:`label_mask` of :meth:`read`)."""
+        return label_mask(self.read(), layer, value, structure)
+
+
+def file_stat_key(path: str | Path) -> str:
+    """Identity of a file's current content for memos: resolved path, size, mtime and ctime
+    (ns), inode, device."""
+    p = Path(path).resolve()
+    st = p.stat()
+    return f"{p}|{st.st_size}|{st.st_mtime_ns}|{st.st_ctime_ns}|{st.st_ino}|{st.st_dev}"
+
+
+def open_label_map(path: str | Path, label_table: str | Path | None = None) -> LabelFile:
+    """A label map's header (``.seg.nrrd`` / ``.nrrd`` or ``.nii`` / ``.nii.gz``) without its
+    voxels: geometry, segment table and the file's :func:`file_stat_key`."""
+    path = _existing(path)
+    key = file_stat_key(path)
+    if path.name.lower().endswith(".nrrd"):
+        import nrrd
+
+        try:
+            header = nrrd.read_header(str(path))
+        except Exception as exc:
+            raise ScenarioError(str(path), "", f"cannot read NRRD ({exc})") from exc
+        sizes = tuple(int(x) for x in header.get("sizes", ()))
+        affine, space, segments, layered = _nrrd_geometry(header, path, len(sizes))
+        shape = sizes if layered else (1, *sizes)
+    else:
+        import nibabel as nib
+
+        try:
+            img = nib.load(str(path))
+            shape = tuple(int(x) for x in img.shape)
+        except Exception as exc:
+            raise ScenarioError(str(path), "", f"cannot read NIfTI ({exc})") from exc
+        if len(shape) == 4 and shape[3] == 1:
+            shape = shape[:3]
+        if len(shape) != 3:
+            raise ScenarioError(str(path), "", f"expected a 3-D label map, got shape {shape}")
+        affine = np.asarray(img.affine, float)
+        _check_affine(affine, path, "the NIfTI header's sform/qform (srow_x/y/z or pixdim "
+                      "and quatern_*)")
+        space, shape = "RAS", (1, *shape)
+        segments = read_label_table(label_table) if label_table is not None else {}
+    return LabelFile(path, affine, space, segments, shape,
+                     Path(label_table) if label_table is not None else None, key)
 
 
 def _check_affine(affine: np.ndarray, path: Path, fix: str) -> None:

@@ -43,8 +43,8 @@ def summary_data(scenario: Scenario) -> dict:
                "bounds_mm": np.round(s.bounds * 1e3, 3).tolist()}
         if s.is_volume:  # label map: voxels (no surface is made for a summary)
             vm = s.volume
-            row.update(faces=None, watertight=None, voxels=int(vm.mask.sum()),
-                       volume_mm3=round(float(vm.mask.sum()) * float(np.prod(vm.spacing)) * 1e9,
+            row.update(faces=None, watertight=None, voxels=vm.voxel_count,
+                       volume_mm3=round(float(vm.voxel_count) * float(np.prod(vm.spacing)) * 1e9,
                                         3))
         else:
             m = s.mesh

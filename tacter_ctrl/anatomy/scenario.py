@@ -33,7 +33,7 @@ import numpy as np
 from tacter_ctrl.anatomy.approach import approach_lattice
 from tacter_ctrl.anatomy.errors import ScenarioError
 from tacter_ctrl.anatomy.sdf import inside_mesh as _inside_mesh
-from tacter_ctrl.anatomy.voxel_sdf import VoxelMask
+from tacter_ctrl.anatomy.voxel_sdf import MaskSource, VoxelMask
 from tacter_ctrl.yaml_io import Fields, check_color, check_vector, load_yaml_file
 
 ROLES = ("wall", "critical", "free_space", "target_region")
@@ -542,17 +542,15 @@ def _load_label_map(name: str, spec: dict, src: str):
 
     path = Path(spec["file"])
     lower = path.name.lower()
-    if lower.endswith(".nrrd"):
-        return io_volume.read_seg_nrrd(path)
-    if lower.endswith(".nii") or lower.endswith(".nii.gz"):
-        return io_volume.read_nifti_labels(path, spec["label_table"])
+    if lower.endswith((".nrrd", ".nii", ".nii.gz")):    # the header: voxels read on demand
+        return io_volume.open_label_map(path, spec["label_table"])
     raise ScenarioError(src, f"label_maps.{name}.file", f"unsupported label map {path.name}: "
                         "use .seg.nrrd, .nrrd, .nii or .nii.gz")
 
 
 def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_maps, root,
                         allow_outside):
-    from tacter_ctrl.anatomy import io_mesh, io_volume
+    from tacter_ctrl.anatomy import io_mesh
 
     has_mesh = "mesh" in sd
     has_map = "label_map" in sd
@@ -587,7 +585,10 @@ def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_map
         layer, value = vol.segments[seg]
     else:
         raise ScenarioError(src, where, "a label-map structure needs 'label' or 'segment'")
-    mask = io_volume.label_mask(vol, layer, value, sd["name"])
+    if not 0 <= layer < vol.shape[0]:
+        raise ScenarioError(vol.source, "", f"segment layer {layer} does not exist (file has "
+                            f"{vol.shape[0]}; structure {sd['name']!r})")
+    lazy = MaskSource(vol, layer, value, str(sd["name"]))
     affine = np.array(vol.affine, float)
     if vol.space != coords:
         flip = np.eye(4)
@@ -595,7 +596,7 @@ def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_map
         affine = flip @ affine
     origin = f"{vol.source}#{value}"
     try:
-        vm = VoxelMask(mask, affine, origin)  # affine still in the file's unit
+        vm = VoxelMask(None, affine, origin, lazy)  # affine still in the file's unit
     except ValueError as exc:
         raise ScenarioError(vol.source, "", str(exc)) from exc
     return vm, None, origin
@@ -683,7 +684,7 @@ def _volume_structure(name, role, margin, vm: VoxelMask, scale: float, reg: np.n
     s[:3, :3] *= scale
     s[:3, 3] = 0.0
     affine = reg @ s @ np.asarray(vm.affine, float)
-    placed = VoxelMask(vm.mask, affine, origin)
+    placed = vm.moved(affine, origin)
     color = sd.get("color")
     if color is not None:
         color = check_color(color, lambda p: _fail(src, f"{where}.color", p))

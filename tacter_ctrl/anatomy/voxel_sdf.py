@@ -26,15 +26,24 @@ voxel a surface runs, so half a voxel is the information limit for surfaces alon
 Grids are cached by the mask's content hash (mask bits, shape, affine) and the grid parameters
 in ``cache_dir("sdf")``, like mesh grids; surfaces for views (marching cubes) are cached in
 ``cache_dir("mesh")``.
+
+A mask read from a label-map file can be *lazy* (:class:`MaskSource`): its content hash, voxel
+box and voxel count are memoised in ``cache_dir("labels")`` under the file's identity (path,
+size, modification and change times, inode; :func:`~tacter_ctrl.anatomy.io_volume.file_stat_key`),
+the label and the affine, so a cached reload reads no voxels (a 500^3 map: 250 MB and two
+comparisons of 125 M voxels per structure). The voxels are read on first use of
+:attr:`VoxelMask.mask` (a grid or surface to build, an inside test within the structure's box,
+an edit), and their content hash is then checked against the memo's.
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
+import json
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
@@ -43,7 +52,7 @@ import numpy as np
 from tacter_ctrl.fileio import atomic_write
 from tacter_ctrl.fileio import cache_dir as _cache_dir
 
-__all__ = ["NEAR_VOXELS", "SMOOTH_VOXELS", "VOXEL_SDF_VERSION", "VoxelMask",
+__all__ = ["NEAR_VOXELS", "SMOOTH_VOXELS", "VOXEL_SDF_VERSION", "MaskSource", "VoxelMask",
            "cached_voxel_grid", "lattice_signed_distance", "voxel_distance_grid"]
 
 log = logging.getLogger(__name__)
@@ -57,6 +66,65 @@ SMOOTH_VOXELS = 0.8
 NEAR_VOXELS = 1.5
 
 
+#: Version of the memoised mask facts (content hash, voxel box, voxel count).
+MASK_MEMO_VERSION = 1
+
+
+@dataclass(frozen=True, eq=False)
+class MaskSource:
+    """Where the voxels of a lazily read mask come from: one label of a label-map file.
+
+    Attributes
+    ----------
+    file : LabelFile — the label map (:func:`~tacter_ctrl.anatomy.io_volume.open_label_map`).
+    layer, value : int — the label.
+    structure : str — the structure's name, for error messages.
+    """
+
+    file: object
+    layer: int
+    value: int
+    structure: str
+
+    @property
+    def shape(self) -> tuple:
+        """(I, J, K): the mask's shape, from the file's header."""
+        return tuple(self.file.shape[1:])
+
+    @property
+    def key(self) -> str:
+        """The bits' identity: the file's stat key and the label."""
+        return f"{self.file.stat_key}|{self.layer}|{self.value}"
+
+    def load(self) -> np.ndarray:
+        """(I, J, K) bool: read the file and select the label."""
+        return self.file.mask(self.layer, self.value, self.structure)
+
+
+def _mask_hash(m: np.ndarray, affine: np.ndarray) -> str:
+    """SHA-256 of the mask bits, its shape and the affine."""
+    h = hashlib.sha256()
+    # hash the bits in memory order (NIfTI arrays are Fortran-ordered: no 125 MB copy),
+    # with the order in the key so a transposed twin never shares an entry
+    order = "F" if (m.flags.f_contiguous and not m.flags.c_contiguous) else "C"
+    h.update(repr((tuple(m.shape), order)).encode())
+    h.update(np.packbits(m.ravel(order="K" if order == "F" else "C")).tobytes())
+    h.update(np.round(np.asarray(affine, float) * 1e9).astype("<i8").tobytes())
+    return h.hexdigest()
+
+
+def _index_box(m: np.ndarray, source: str) -> tuple[np.ndarray, np.ndarray]:
+    lo, hi = [], []
+    for ax in range(3):
+        other = tuple(a for a in range(3) if a != ax)
+        nz = np.flatnonzero(m.any(axis=other))
+        if not len(nz):
+            raise ValueError(f"{source}: the structure has no voxels")
+        lo.append(nz[0])
+        hi.append(nz[-1])
+    return np.array(lo), np.array(hi)
+
+
 @dataclass(frozen=True, eq=False)
 class VoxelMask:
     """One structure of a label map: its voxels and where they are.
@@ -64,22 +132,33 @@ class VoxelMask:
     Attributes
     ----------
     mask : (I, J, K) bool
-        True inside the structure.
+        True inside the structure. With ``lazy`` given, pass None: the voxels are read on
+        first access (see the module docstring).
     affine : (4, 4) float
         Voxel index (i, j, k, 1) -> anatomy frame, metres. Its 3x3 part must have orthogonal
         columns (any voxel sizes, rotations and flips; no shear).
     source : str
         File and label it came from.
+    lazy : MaskSource or None
+        The file and label the voxels come from (their facts are memoised under it).
     """
 
-    mask: np.ndarray
+    mask: np.ndarray | None
     affine: np.ndarray
     source: str = "<memory>"
+    lazy: MaskSource | None = field(default=None, repr=False)
 
     def __post_init__(self):
-        m = np.asarray(self.mask)
-        if m.ndim != 3 or m.dtype != bool:
-            raise ValueError(f"mask must be a 3-D bool array, got {m.dtype} {m.shape}")
+        if self.mask is None:
+            if self.lazy is None:
+                raise ValueError("a VoxelMask needs a mask or a lazy source")
+            if len(self.lazy.shape) != 3:
+                raise ValueError(f"mask must be 3-D, the file has shape {self.lazy.shape}")
+            object.__delattr__(self, "mask")     # read on first access (__getattr__)
+        else:
+            m = np.asarray(self.mask)
+            if m.ndim != 3 or m.dtype != bool:
+                raise ValueError(f"mask must be a 3-D bool array, got {m.dtype} {m.shape}")
         a = np.asarray(self.affine, float)
         if a.shape != (4, 4) or not np.all(np.isfinite(a)):
             raise ValueError("affine must be a finite (4, 4) matrix")
@@ -90,36 +169,81 @@ class VoxelMask:
             raise ValueError(f"{self.source}: voxel axes are not orthogonal (sheared volume): "
                              "resample the label map onto an orthogonal grid")
 
+    def __getattr__(self, name: str):
+        lazy = self.__dict__.get("lazy")
+        if name != "mask" or lazy is None:
+            raise AttributeError(name)
+        m = lazy.load()
+        if m.shape != lazy.shape or m.dtype != bool:
+            raise ValueError(f"{self.source}: read {m.dtype} {m.shape}, the header said "
+                             f"{lazy.shape}")
+        object.__setattr__(self, "mask", m)
+        facts = self.__dict__.get("_facts")
+        if facts is not None and facts.get("memo") and \
+                _mask_hash(m, self.affine) != facts["content_hash"]:
+            raise ValueError(f"{self.source}: the label map's voxels differ from the ones its "
+                             f"cached facts were made from; delete {_cache_dir('labels')} and "
+                             "load the scenario again")
+        return m
+
+    def moved(self, affine: np.ndarray, source: str | None = None) -> VoxelMask:
+        """The same voxels with another affine (units, registration); a lazy mask stays
+        lazy."""
+        return VoxelMask(self.__dict__.get("mask"), affine,
+                         self.source if source is None else source, self.lazy)
+
+    @cached_property
+    def _facts(self) -> dict:
+        """Content hash, voxel box and count: a lazy mask's from the memo when it has them
+        (no voxels read), else from the voxels (then memoised)."""
+        path = None
+        if self.lazy is not None:
+            key = repr((self.lazy.key, np.round(np.asarray(self.affine, float) * 1e9)
+                        .astype(np.int64).tolist(), MASK_MEMO_VERSION))
+            path = _cache_dir("labels") / f"{hashlib.sha256(key.encode()).hexdigest()[:32]}.json"
+            try:
+                d = json.loads(path.read_text())
+                return {"content_hash": str(d["content_hash"]), "voxels": int(d["voxels"]),
+                        "index_box": (np.array(d["index_box"][0], int),
+                                      np.array(d["index_box"][1], int)), "memo": True}
+            except FileNotFoundError:
+                pass
+            except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
+                log.warning("label memo %s unreadable (%s): reading the voxels", path, exc)
+        m = self.mask
+        facts = {"content_hash": _mask_hash(m, self.affine),
+                 "index_box": _index_box(m, self.source), "voxels": int(np.count_nonzero(m)),
+                 "memo": False}
+        if path is not None:
+            doc = {"content_hash": facts["content_hash"], "voxels": facts["voxels"],
+                   "index_box": [facts["index_box"][0].tolist(),
+                                 facts["index_box"][1].tolist()]}
+            try:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                atomic_write(path, json.dumps(doc).encode(), durable=False)
+            except OSError as exc:
+                log.info("label memo %s not written (%s)", path, exc)
+        return facts
+
+    @property
+    def voxel_count(self) -> int:
+        """Number of voxels in the structure."""
+        return self._facts["voxels"]
+
     @cached_property
     def spacing(self) -> np.ndarray:
         """(3,) float, m: voxel size along i, j, k."""
         return np.linalg.norm(np.asarray(self.affine, float)[:3, :3], axis=0)
 
-    @cached_property
+    @property
     def content_hash(self) -> str:
         """SHA-256 of the mask bits, its shape and the affine: the cache key."""
-        h = hashlib.sha256()
-        m = self.mask
-        # hash the bits in memory order (NIfTI arrays are Fortran-ordered: no 125 MB copy),
-        # with the order in the key so a transposed twin never shares an entry
-        order = "F" if (m.flags.f_contiguous and not m.flags.c_contiguous) else "C"
-        h.update(repr((tuple(m.shape), order)).encode())
-        h.update(np.packbits(m.ravel(order="K" if order == "F" else "C")).tobytes())
-        h.update(np.round(np.asarray(self.affine, float) * 1e9).astype("<i8").tobytes())
-        return h.hexdigest()
+        return self._facts["content_hash"]
 
-    @cached_property
+    @property
     def index_box(self) -> tuple[np.ndarray, np.ndarray]:
         """First and last voxel index (inclusive) holding the structure, per axis."""
-        lo, hi = [], []
-        for ax in range(3):
-            other = tuple(a for a in range(3) if a != ax)
-            nz = np.flatnonzero(self.mask.any(axis=other))
-            if not len(nz):
-                raise ValueError(f"{self.source}: the structure has no voxels")
-            lo.append(nz[0])
-            hi.append(nz[-1])
-        return np.array(lo), np.array(hi)
+        return self._facts["index_box"]
 
     @cached_property
     def bounds(self) -> np.ndarray:
@@ -145,11 +269,12 @@ class VoxelMask:
         """(n,) bool: points (n, 3, m) in a voxel of the structure (nearest voxel; outside
         the volume counts as outside): the label map's point-in-structure rule."""
         idx = np.rint(self.to_index(points)).astype(np.int64)
-        shape = np.array(self.mask.shape)
-        ok = np.all((idx >= 0) & (idx < shape), axis=1)
+        lo, hi = self.index_box       # no voxel of the structure beyond its box
+        ok = np.all((idx >= lo) & (idx <= hi), axis=1)
         out = np.zeros(len(idx), bool)
-        i = idx[ok]
-        out[ok] = self.mask[i[:, 0], i[:, 1], i[:, 2]]
+        if ok.any():
+            i = idx[ok]
+            out[ok] = self.mask[i[:, 0], i[:, 1], i[:, 2]]
         return out
 
     @cached_property
