@@ -6,14 +6,20 @@ into a temporary cache (cold build), then prints medians of repeated queries.
 
 ``python benchmarks/bench_anatomy.py --label-map N [M]`` (issue 18): a synthetic NIfTI label
 map of N^3 voxels (0.3 mm) with a convoluted airway (a helical tube with side branches) and a
-bone wall: cold load + distance grids through the voxel-native path, cached reload, and the
-same on an M^3 map (default 160) through both the voxel path and the old mesh path (marching
-cubes + mesh grid), medians of 3 and their ratio, in this process.
+bone wall: cold load + distance grids through the voxel-native path; cached reloads (load +
+grids from the cache) with the label memo (no voxels read) against the baseline that reads the
+voxels (memo cleared before each run), medians of 5 and their ratio, in this process and in
+fresh processes (as ``tacter plan`` starts); then the same scene on an M^3 map (default 160;
+0 skips it, the mesh path takes minutes) through both the voxel path and the old mesh path
+(marching cubes + mesh grid), medians of 3 and their ratio, in this process.
 """
 
 from __future__ import annotations
 
+import os
+import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -141,12 +147,58 @@ def _mesh_path_field(sc, cache):
     return ClearanceField.build(dataclasses.replace(sc, structures=tuple(structs)), cache=cache)
 
 
+#: A fresh process's cached reload: load + grids, seconds (interpreter start-up not counted).
+_CHILD = """
+import sys, time
+t0 = time.perf_counter()
+from tacter_ctrl.anatomy import ClearanceField, load_scenario
+t1 = time.perf_counter()
+f = ClearanceField.build(load_scenario(sys.argv[1]), cache=sys.argv[2])
+assert all(f.cache_hits.values())
+print(time.perf_counter() - t1, t1 - t0)
+"""
+
+
+def cached_reloads(path, cache, memo, repeats: int = 5) -> None:
+    """Cached reload (load + grids from the cache) with the label memo against the baseline
+    that reads the voxels (the memo folder ``memo`` cleared first), alternating, medians of
+    ``repeats``: in this process, then in fresh processes."""
+    def reload():
+        t = time.perf_counter()
+        f = ClearanceField.build(load_scenario(path), cache=cache)
+        if not all(f.cache_hits.values()):
+            raise RuntimeError("grid cache missed on a reload")
+        return time.perf_counter() - t
+
+    def child():
+        out = subprocess.run([sys.executable, "-c", _CHILD, str(path), str(cache)],
+                             check=True, capture_output=True, text=True).stdout.split()
+        return float(out[0]), float(out[1])
+
+    for where, run in (("this process", reload), ("fresh processes", child)):
+        base, memo_t, imports = [], [], []
+        for _ in range(repeats):
+            shutil.rmtree(memo, ignore_errors=True)
+            r = run()
+            base.append(r[0] if isinstance(r, tuple) else r)
+            r = run()
+            memo_t.append(r[0] if isinstance(r, tuple) else r)
+            if isinstance(r, tuple):
+                imports.append(r[1])
+        mb, mm = statistics.median(base), statistics.median(memo_t)
+        extra = (f" (+ imports {statistics.median(imports):.2f} s)" if imports else "")
+        print(f"  cached reload (load + grids), {where}, median of {repeats}: voxels read "
+              f"{mb:.2f} s, label memo {mm:.2f} s{extra}, ratio {mb / mm:.1f}x")
+
+
 def label_map_bench(n: int = 500, m: int = 160) -> None:
     """Voxel-native distance fields of a label map: cold, cached, and vs the mesh path."""
     import pathlib
 
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
+        # label memos (and any default-cache use) in this run's folder
+        os.environ["TACTER_CACHE_DIR"] = str(tmp / "tacter-cache")
         path = _label_scenario(tmp, n)
         cache = tmp / "cache"
         t = time.perf_counter()
@@ -159,11 +211,10 @@ def label_map_bench(n: int = 500, m: int = 160) -> None:
               f"grids {t_build:.2f} s (" + ", ".join(
                   f"{k} {v:.1f} s {field.grids[k].values.size / 1e6:.0f} M nodes"
                   for k, v in field.build_seconds.items()) + f"): ready {t_load + t_build:.1f} s")
-        t = time.perf_counter()
-        again = ClearanceField.build(load_scenario(path), cache=cache)
-        print(f"  cached reload (load + grids): {time.perf_counter() - t:.2f} s, hits "
-              f"{all(again.cache_hits.values())}")
-        del sc, field, again
+        del sc, field
+        cached_reloads(path, cache, tmp / "tacter-cache" / "labels")
+        if m <= 0:
+            return
         small = tmp / "small"
         small.mkdir()
         path = _label_scenario(small, m)
