@@ -175,6 +175,11 @@ def test_ct_air_connected_to_the_nostril_is_the_airway(tmp_path, capsys):
     out = tmp_path / "ct_patient"
     assert main(["scenario", "import", str(src), "--ct", str(tmp_path / "ct.nii.gz"), "-o",
                  str(out), "--markups", str(_markups(tmp_path / "m.mrk.json"))]) == 0
+    # no skin segment: the approach region is cut from the CT's tissue (all of it in front
+    # of this synthetic face, so the entry line is reported crossing it)
+    cap = capsys.readouterr()
+    assert "approach region: cut from CT at or above -400 HU" in cap.out
+    assert "crosses the entry line" in cap.err
     sc = load_scenario(out / "scenario.yaml")
     air = sc.structure("airway_ct")
     assert air.role == "free_space"

@@ -140,3 +140,41 @@ def test_memo_that_disagrees_with_the_voxels_is_caught_on_reading(tmp_path):
     assert sc.structure("airway").content_hash == "0" * 64
     with pytest.raises(ValueError, match="differ from the ones its cached facts"):
         _ = sc.structure("airway").volume.mask
+
+
+def test_seg_nrrd_reload_reads_no_voxels(tmp_path):
+    """A layered 3D Slicer segmentation (gzip-encoded, LPS) by segment name: the header gives
+    the geometry and segment table, the memo the rest."""
+    import nrrd
+
+    lab = np.zeros((2, N, N, N), np.uint8)
+    lab[0][_labels() == 1] = 1
+    lab[1, 2:8, 2:8, 2:8] = 3
+    header = {"space": "left-posterior-superior", "kinds": ["list", "domain", "domain",
+                                                              "domain"],
+              "space directions": np.array([[np.nan] * 3, [-0.5, 0, 0], [0, -0.5, 0],
+                                            [0, 0, 0.5]]),
+              "space origin": np.zeros(3), "encoding": "gzip"}
+    for i, (name, layer, value) in enumerate((("air", 0, 1), ("nerve", 1, 3))):
+        header.update({f"Segment{i}_Name": name, f"Segment{i}_Layer": str(layer),
+                       f"Segment{i}_LabelValue": str(value)})
+    nrrd.write(str(tmp_path / "seg.seg.nrrd"), lab, header)
+    doc = {"name": "nrrd", "units": "mm", "label_maps": {"s": {"file": "seg.seg.nrrd"}},
+           "structures": [{"name": "air", "role": "free_space", "label_map": "s",
+                           "segment": "air"},
+                          {"name": "nerve", "role": "critical", "label_map": "s",
+                           "segment": "nerve"}],
+           "entry": {"point_mm": [7.0, 8.5, 3.0], "direction": [0, 0, 1],
+                     "roll_reference": [1, 0, 0]},
+           "targets": [{"name": "t", "point_mm": [7.0, 8.5, 15.0]}]}
+    path = tmp_path / "scenario.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    eager = load_scenario(path)                       # memo miss: reads the voxels
+    hashes = {s.name: s.content_hash for s in eager.structures}
+    again = load_scenario(path)
+    for s in again.structures:
+        assert s.content_hash == hashes[s.name]
+        assert "mask" not in s.volume.__dict__, s.name
+    assert again.structure("nerve").volume.voxel_count == 6 ** 3
+    np.testing.assert_array_equal(again.structure("air").volume.mask,
+                                  eager.structure("air").volume.mask)

@@ -110,10 +110,13 @@ def derive_approach(pose: np.ndarray, blocked: Callable[[np.ndarray], np.ndarray
     """
     from scipy import ndimage
 
+    from tacter_ctrl.anatomy.voxel_sdf import _edt
+
     cyl, affine = approach_lattice(pose, length, depth, radius, voxel)
     idx = np.nonzero(cyl)
     ijk = np.stack(idx, 1).astype(float)
-    pts = ijk @ affine[:3, :3].T + affine[:3, 3]
+    pts = np.einsum("ij,nj->ni", affine[:3, :3], ijk) + affine[:3, 3]   # no BLAS: see
+    # voxel_sdf._affine_apply
     free = np.zeros_like(cyl)
     free[idx] = ~np.asarray(blocked(pts), bool)
     inv = np.linalg.inv(affine)
@@ -133,8 +136,8 @@ def derive_approach(pose: np.ndarray, blocked: Callable[[np.ndarray], np.ndarray
     clear = float(min(clear, length))
     # distance from the line to the region's edge (half a voxel inside the nearest voxel
     # centre outside it) over the checked shaft
-    dist = ndimage.distance_transform_edt(np.pad(region, 1))[1:-1, 1:-1, 1:-1] * voxel
-    dist = np.maximum(dist - 0.5 * voxel, 0.0)
+    # (the lattice has two voxels of margin round the cylinder: its border is outside)
+    dist = np.maximum(_edt(region, np.full(3, voxel)) - 0.5 * voxel, 0.0)
     reach = min(SHAFT_CHECKED, clear)
     ks = np.arange(k0, k0 - int(np.floor(reach / voxel)) - 1, -1)
     ks = ks[ks >= 0]

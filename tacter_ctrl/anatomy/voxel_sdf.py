@@ -101,6 +101,13 @@ class MaskSource:
         return self.file.mask(self.layer, self.value, self.structure)
 
 
+def _affine_apply(a: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """(n, 3) points through the (4, 4) affine ``a``. ``einsum``, not ``@``: OpenBLAS's
+    threads make an (n, 3) @ (3, 3) product 10x slower on a loaded machine (0.3 s for 540 k
+    points against 0.03 s)."""
+    return np.einsum("ij,nj->ni", a[:3, :3], np.asarray(p, float)) + a[:3, 3]
+
+
 def _mask_hash(m: np.ndarray, affine: np.ndarray) -> str:
     """SHA-256 of the mask bits, its shape and the affine."""
     h = hashlib.sha256()
@@ -257,13 +264,11 @@ class VoxelMask:
 
     def to_world(self, ijk: np.ndarray) -> np.ndarray:
         """(n, 3) voxel index coordinates -> (n, 3) anatomy points, m."""
-        a = np.asarray(self.affine, float)
-        return np.asarray(ijk, float) @ a[:3, :3].T + a[:3, 3]
+        return _affine_apply(np.asarray(self.affine, float), ijk)
 
     def to_index(self, points: np.ndarray) -> np.ndarray:
         """(n, 3) anatomy points (m) -> (n, 3) fractional voxel indices."""
-        inv = np.linalg.inv(np.asarray(self.affine, float))
-        return np.asarray(points, float) @ inv[:3, :3].T + inv[:3, 3]
+        return _affine_apply(np.linalg.inv(np.asarray(self.affine, float)), points)
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """(n,) bool: points (n, 3, m) in a voxel of the structure (nearest voxel; outside
