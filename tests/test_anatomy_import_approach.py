@@ -24,16 +24,19 @@ ENTRY = np.array([0.0, -1.0, 0.0])
 TARGET = np.array([0.0, -35.0, 0.5])      # a little superior: nostril below the "sella"
 
 
-def _face(nostril_mm: float):
+def _face(nostril_mm: float, solid_body: bool = False):
     """Masks of a face at y = 0 with a box nose (|x| < 7, -9 < z < 7, 0 <= y < 13) pierced by a
     straight nostril of radius ``nostril_mm`` on the entry line, and the nasal airway behind
-    it. The skin is the body's outline (solid, as TotalSegmentator's ``body``): head and nose
-    less the nostril and the airway."""
+    it. The skin is the body's outline: head and nose less the nostril and the airway; with
+    ``solid_body`` a ``body`` mask that also covers the airway (segmentations disagree: the
+    airway segment says air)."""
     ax = [LO[a] + H * np.arange(SHAPE[a]) for a in range(3)]
     x, y, z = np.meshgrid(*ax, indexing="ij")
     airway = (np.abs(x) < 4) & (np.abs(z) < 4) & (y > -42) & (y < 0.5)
     nose = (np.abs(x) < 7) & (z > -9) & (z < 7) & (y >= 0) & (y < 13)
     nostril = (x ** 2 + z ** 2 < nostril_mm ** 2) & (y > -1) & (y < 13.5)
+    if solid_body:
+        return {"nasal_cavity": airway, "body": ((y < 0) | nose) & ~nostril}
     skin = ((y < 0) | nose) & ~nostril & ~airway
     return {"nasal_cavity": airway, "skin": skin}
 
@@ -129,9 +132,11 @@ def test_derived_region_is_the_air_in_front_of_the_nostril(tmp_path):
     assert 0.0 <= res.approach["narrowest_at_mm"] <= 14.5
 
 
-def test_straight_insertion_passes_with_the_region_and_fails_without(tmp_path):
-    src, marks = _write(tmp_path / "seg", _face(3.5))
+@pytest.mark.parametrize("solid_body", [False, True], ids=["skin", "body_over_airway"])
+def test_straight_insertion_passes_with_the_region_and_fails_without(tmp_path, solid_body):
+    src, marks = _write(tmp_path / "seg", _face(3.5, solid_body))
     res = import_scenario(src, tmp_path / "p", markups=marks)
+    assert res.approach["source"] == ("'body'" if solid_body else "'skin'")
     slack, _ = _straight_slack(res.path)
     assert slack > 0.0
     bare = _replace_approach(res.path, tmp_path / "bare.yaml")

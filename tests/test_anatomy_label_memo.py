@@ -129,7 +129,7 @@ def test_memo_that_disagrees_with_the_voxels_is_caught_on_reading(tmp_path):
     from tacter_ctrl.fileio import cache_dir
 
     path = _scene(tmp_path)
-    load_scenario(path).structure("airway").content_hash
+    load_scenario(path)                              # memoises both labels
     memos = list(cache_dir("labels").glob("*.json"))
     assert len(memos) == 2                           # airway and bone (boxes at load)
     for m in memos:                                  # forge every memo's hash
