@@ -596,7 +596,7 @@ def _structure_geometry(sd, where, src, base_dir, coords, label_maps, loaded_map
         affine = flip @ affine
     origin = f"{vol.source}#{value}"
     try:
-        vm = VoxelMask(None, affine, origin, lazy)  # affine still in the file's unit
+        vm = VoxelMask.from_source(lazy, affine, origin)  # affine in the file's unit
     except ValueError as exc:
         raise ScenarioError(vol.source, "", str(exc)) from exc
     return vm, None, origin

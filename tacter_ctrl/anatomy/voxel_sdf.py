@@ -46,6 +46,7 @@ import time
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -54,6 +55,9 @@ from tacter_ctrl.fileio import cache_dir as _cache_dir
 
 __all__ = ["NEAR_VOXELS", "SMOOTH_VOXELS", "VOXEL_SDF_VERSION", "MaskSource", "VoxelMask",
            "cached_voxel_grid", "lattice_signed_distance", "voxel_distance_grid"]
+
+if TYPE_CHECKING:
+    from tacter_ctrl.anatomy.io_volume import LabelFile
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +85,7 @@ class MaskSource:
     structure : str — the structure's name, for error messages.
     """
 
-    file: object
+    file: LabelFile
     layer: int
     value: int
     structure: str
@@ -150,7 +154,7 @@ class VoxelMask:
         The file and label the voxels come from (their facts are memoised under it).
     """
 
-    mask: np.ndarray | None
+    mask: np.ndarray
     affine: np.ndarray
     source: str = "<memory>"
     lazy: MaskSource | None = field(default=None, repr=False)
@@ -181,6 +185,8 @@ class VoxelMask:
         if name != "mask" or lazy is None:
             raise AttributeError(name)
         m = lazy.load()
+        if not isinstance(m, np.ndarray):
+            raise TypeError(f"{self.source}: the mask source gave {type(m).__name__}")
         if m.shape != lazy.shape or m.dtype != bool:
             raise ValueError(f"{self.source}: read {m.dtype} {m.shape}, the header said "
                              f"{lazy.shape}")
@@ -196,11 +202,18 @@ class VoxelMask:
     def moved(self, affine: np.ndarray, source: str | None = None) -> VoxelMask:
         """The same voxels with another affine (units, registration); a lazy mask stays
         lazy."""
-        return VoxelMask(self.__dict__.get("mask"), affine,
-                         self.source if source is None else source, self.lazy)
+        src = self.source if source is None else source
+        if "mask" not in self.__dict__ and self.lazy is not None:
+            return VoxelMask.from_source(self.lazy, affine, src)
+        return VoxelMask(self.mask, affine, src, self.lazy)
+
+    @classmethod
+    def from_source(cls, lazy: MaskSource, affine: np.ndarray, source: str) -> VoxelMask:
+        """A mask whose voxels are read from ``lazy`` on first use."""
+        return cls(None, affine, source, lazy)  # type: ignore[arg-type]
 
     @cached_property
-    def _facts(self) -> dict:
+    def _facts(self) -> dict[str, Any]:
         """Content hash, voxel box and count: a lazy mask's from the memo when it has them
         (no voxels read), else from the voxels (then memoised)."""
         path = None
@@ -218,7 +231,7 @@ class VoxelMask:
             except (OSError, ValueError, KeyError, TypeError, IndexError) as exc:
                 log.warning("label memo %s unreadable (%s): reading the voxels", path, exc)
         m = self.mask
-        facts = {"content_hash": _mask_hash(m, self.affine),
+        facts: dict[str, Any] = {"content_hash": _mask_hash(m, self.affine),
                  "index_box": _index_box(m, self.source), "voxels": int(np.count_nonzero(m)),
                  "memo": False}
         if path is not None:
