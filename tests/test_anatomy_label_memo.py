@@ -138,8 +138,9 @@ def test_memo_that_disagrees_with_the_voxels_is_caught_on_reading(tmp_path):
         m.write_text(json.dumps(d))
     sc = load_scenario(path)
     assert sc.structure("airway").content_hash == "0" * 64
-    with pytest.raises(ValueError, match="differ from the ones its cached facts"):
-        _ = sc.structure("airway").volume.mask
+    for _ in range(2):                               # and stays refused
+        with pytest.raises(ValueError, match="differ from the ones its cached facts"):
+            _ = sc.structure("airway").volume.mask
 
 
 def test_seg_nrrd_reload_reads_no_voxels(tmp_path):

@@ -190,13 +190,13 @@ class VoxelMask:
         if m.shape != lazy.shape or m.dtype != bool:
             raise ValueError(f"{self.source}: read {m.dtype} {m.shape}, the header said "
                              f"{lazy.shape}")
-        object.__setattr__(self, "mask", m)
         facts = self.__dict__.get("_facts")
         if facts is not None and facts.get("memo") and \
                 _mask_hash(m, self.affine) != facts["content_hash"]:
             raise ValueError(f"{self.source}: the label map's voxels differ from the ones its "
                              f"cached facts were made from; delete {_cache_dir('labels')} and "
                              "load the scenario again")
+        object.__setattr__(self, "mask", m)
         return m
 
     def moved(self, affine: np.ndarray, source: str | None = None) -> VoxelMask:
