@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from tolerances_ctrl import (
     TELEOP_DIRECTION_COS,
+    TELEOP_DISPLACEMENT_M,
     TELEOP_DISTANCE_RANGE,
     TELEOP_HOLD_DRIFT_M,
 )
@@ -78,6 +79,71 @@ def test_scripted_session_moves_as_commanded_and_holds(env):
     assert 0.5 * 0.8e-3 <= np.linalg.norm(d2) <= 1.5 * 0.8e-3, d2
     assert d2[2] / np.linalg.norm(d2) >= TELEOP_DIRECTION_COS, d2
     assert s.quit and not s.faults
+
+
+class _SlowHost(SimulatedRig):
+    """A host whose ticks take ``factor`` times the nominal tick (a loaded machine, a serial
+    round trip): every ``wait`` lets ``factor`` times as much rig time pass."""
+
+    factor = 1.0
+
+    def wait(self, seconds):
+        super().wait(seconds * self.factor)
+
+
+@pytest.mark.parametrize("factor", [1, 5])
+def test_scripted_advance_moves_the_commanded_distance_at_any_tick_rate(env, factor):
+    """+z at 1 mm/s for 1.5 s moves the desired tip 1.5 mm (to a tick of the command) and the
+    true tip 1.5 mm (within the estimator's error) whether the ticks come at the nominal
+    200 Hz or 5x slower: teleop integrates over the rig time between ticks."""
+    robot, model, cfg = env
+    v, t0, t1 = 1e-3, 0.2, 1.7
+    rig = _SlowHost(robot, cfg, seed=0, initial_positions=_start(cfg))
+    rig.factor = factor
+    log = []
+    with rig, SimulatedTracker(rig, seed=1) as tr:
+        s = TeleopSession(rig, model, tr, source=ScriptedInput([(t0, t1, (0.0, 0.0, v))],
+                                                               quit_at_end=False))
+        s.start(settle=0.4)
+        s.run(duration=2.3, on_tick=lambda st: log.append(
+            (st.t, st.tip_true.copy(), st.desired.copy(), st.holding)))
+    t = np.array([x[0] for x in log])
+    t = t - t[0]
+    P, D = np.array([x[1] for x in log]), np.array([x[2] for x in log])
+    tick = factor * s.dt
+    assert np.median(np.diff(t)) == pytest.approx(tick, rel=1e-6)     # the forced rate
+    assert s.long_ticks == 0
+    want = np.array([0.0, 0.0, v * (t1 - t0)])
+    k0 = int(np.searchsorted(t, t0))
+    np.testing.assert_allclose(D[-1] - D[k0 - 1], want, atol=v * tick + 1e-9)
+    moved = P[t >= 2.0].mean(axis=0) - P[t < t0].mean(axis=0)
+    assert np.linalg.norm(moved - want) <= TELEOP_DISPLACEMENT_M, moved
+    # the script ends the motion at t1; nothing comes after it: hold after the timeout
+    k_hold = [i for i, x in enumerate(log) if x[3] and t[i] > t0]
+    assert k_hold and t[k_hold[0]] == pytest.approx(t1 + s.o.input_timeout,
+                                                 abs=2 * tick + 1e-6)   # float edges
+
+
+def test_a_stalled_tick_integrates_at_most_max_tick(env):
+    """A host stall (one wait of 1 s of rig time) counts as ``max_tick`` s: the desired tip
+    and every axis step at most what the lead and the speed limits allow in it."""
+    robot, model, cfg = env
+    v = np.array([0.0, 0.0, 5e-3])                          # the speed cap, +z
+    with _SlowHost(robot, cfg, seed=0, initial_positions=_start(cfg)) as rig, \
+            SimulatedTracker(rig, seed=1) as tr:
+        s = TeleopSession(rig, model, tr, source=ScriptedInput([(0.0, 10.0, tuple(v))]))
+        s.start(settle=0.2)
+        assert s.tick() and s.tick()
+        rig.factor = 1.0 / s.dt                               # this tick's wait: 1 s
+        assert s.tick()
+        rig.factor = 1.0
+        p0, a0 = s.p_des.copy(), s.loop.command
+        assert s.tick()
+        assert np.linalg.norm(s.p_des - p0) <= np.linalg.norm(v) * s.o.max_tick + 1e-12
+        ctl = s.loop.controller
+        step = np.abs(s.loop.command - a0)
+        assert np.all(step <= ctl.o.speed_fraction * ctl.vmax * s.o.max_tick + 1e-12), step
+        assert s.tick_dt == s.o.max_tick and s.long_ticks == 1
 
 
 def test_clearance_fixture_slows_then_stops(env):

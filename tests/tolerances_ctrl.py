@@ -16,6 +16,14 @@ TELEOP_DISTANCE_RANGE = (0.6, 1.5)
 TELEOP_DIRECTION_COS = 0.9
 #: teleop: tip drift while holding on input timeout (0.65 s window), m
 TELEOP_HOLD_DRIFT_M = 0.25e-3
+#: teleop: scripted +z 1 mm/s for 1.5 s -> the TRUE tip's displacement (mean over 0.2 s before
+#: and 0.3 s at the end of the hold after it) within this of (0, 0, 1.5) mm, at the nominal
+#: 200 Hz tick and at a 5x slower one. The loop servoes the *estimated* tip onto the desired
+#: tip (which moves 1.5 mm to one tick of the command), so the true displacement is off by
+#: the change of the estimator's error (0.5 mm RMS EM noise, model bias) between the two
+#: windows: measured 0.14-0.22 mm over seeds 0-4, the two tick rates within 0.03 mm of each
+#: other. Integrating over the nominal tick instead moved it 0.3 mm at the 5x slower tick.
+TELEOP_DISPLACEMENT_M = 0.3e-3
 #: closed-loop target reached through the OpenIGTLink bridge: setpoint equals the sent point
 IGTL_POINT_M = 1e-6
 #: outer loop re-timing: predicted max error after re-timing OB-IF-R with the rig's bias.

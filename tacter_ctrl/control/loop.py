@@ -167,11 +167,13 @@ class ClosedLoop:
         self.estimator.set_command(self._cmd)
         return st.command
 
-    def velocity_step(self, v_tip) -> np.ndarray:
-        """Teleop tick: sense, then the command for a tip velocity (3,) m/s (base frame)."""
+    def velocity_step(self, v_tip, dt: float | None = None) -> np.ndarray:
+        """Teleop tick: sense, then the command for a tip velocity (3,) m/s (base frame)
+        over ``dt`` s (the time since the last tick; default the nominal ``1/control_rate``)."""
         self.sense()
         a = self._cmd if self._cmd is not None else self.estimator.x[self.estimator.ia]
-        st = self.controller.velocity(a, v_tip, self.dt, bias=self.estimator.bias)
+        st = self.controller.velocity(a, v_tip, self.dt if dt is None else dt,
+                                      bias=self.estimator.bias)
         self._cmd = st.command
         self.estimator.set_command(self._cmd)
         return st.command

@@ -79,9 +79,10 @@ class InputSource(Protocol):
 
 class ScriptedInput:
     """Timed velocity segments: ``(t_start, t_end, (vx, vy, vz) m/s[, frame])``, times in s
-    from the first poll. Inside a segment every poll returns its command; between segments
-    nothing (the session's input timeout then holds the tip); after the last, ``quit``
-    (``quit_at_end``)."""
+    from the first poll. Inside a segment every poll returns its command; at the first poll
+    after a segment a zero velocity (the segment ends there: ``v`` for ``t_end - t_start``
+    s, not for the input timeout after it), then nothing between segments (the session's
+    input timeout then holds the tip); after the last, ``quit`` (``quit_at_end``)."""
 
     def __init__(self, segments, quit_at_end: bool = True, frame: str = "base"):
         segs = []
@@ -99,6 +100,7 @@ class ScriptedInput:
         self.segments = sorted(segs)
         self.quit_at_end = quit_at_end
         self._t0 = None
+        self._moving: str | None = None     # frame of the segment the last poll was in
 
     @classmethod
     def from_file(cls, path) -> ScriptedInput:
@@ -123,9 +125,13 @@ class ScriptedInput:
         t = now - self._t0
         for t0, t1, v, fr in self.segments:
             if t0 <= t < t1:
+                self._moving = fr
                 return TeleopCommand(v, fr, False, now)
         if self.quit_at_end and t >= self.end:
             return TeleopCommand(quit=True, t=now)
+        if self._moving is not None:
+            fr, self._moving = self._moving, None
+            return TeleopCommand((0.0, 0.0, 0.0), fr, False, now)
         return None
 
 
@@ -200,11 +206,14 @@ class GamepadInput:
 
 @dataclass(frozen=True)
 class TeleopOptions:
-    """Teleop settings (SI). control_rate : Hz; input_timeout : s without a command -> hold;
-    max_speed : m/s cap on the commanded tip speed; position_gain : 1/s on ``p_des - p_est``;
-    max_lead : m ``p_des`` may run ahead of the estimated tip; target_tolerance : m, a target
-    counts as reached within it; ui_clearance_period : s between the UI's exact critical
-    clearance evaluations."""
+    """Teleop settings (SI). control_rate : Hz (the nominal tick; every tick integrates over
+    the measured rig time since the previous one); input_timeout : s without a command ->
+    hold; max_speed : m/s cap on the commanded tip speed; position_gain : 1/s on ``p_des -
+    p_est``; max_lead : m ``p_des`` may run ahead of the estimated tip; target_tolerance : m,
+    a target counts as reached within it; ui_clearance_period : s between the UI's exact
+    critical clearance evaluations; max_tick : s, the longest time one tick integrates (a
+    longer gap, a stalled host, counts as this much: at ``max_speed`` 0.2 s is 1 mm, the
+    ``max_lead``, so a stall never makes a larger step than the lead allows)."""
 
     control_rate: float = 200.0
     input_timeout: float = 0.3
@@ -213,6 +222,7 @@ class TeleopOptions:
     max_lead: float = 1.0e-3
     target_tolerance: float = 0.3e-3
     ui_clearance_period: float = 0.2
+    max_tick: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -267,17 +277,17 @@ class TeleopPolicy:
         loop = ses.loop
         if ses.a_goal is not None:
             ctl = loop.controller
-            cap = ctl.o.speed_fraction * ctl.vmax * ses.dt
+            cap = ctl.o.speed_fraction * ctl.vmax * ses.tick_dt
             ses._ff = ses._ff + np.clip(ses.a_goal - ses._ff, -cap, cap)
             loop.sense()
-            cmd = ctl.track(ses._ff, ses.target, loop.estimator.bias, ses.dt).command
+            cmd = ctl.track(ses._ff, ses.target, loop.estimator.bias, ses.tick_dt).command
             loop._cmd = cmd
             loop.estimator.set_command(cmd)
             return cmd
         v = self.velocity
         if ses.p_des is not None:
             v = v + ses.o.position_gain * (ses.p_des - loop.estimated_tip())
-        return loop.velocity_step(v)
+        return loop.velocity_step(v, ses.tick_dt)
 
 
 class TeleopSession:
@@ -314,7 +324,13 @@ class TeleopSession:
         self.loop = ClosedLoop(rig, model, tracker, controller=ctl,
                                control_rate=self.o.control_rate)
         self.kin = self.loop.kin
+        #: s, the nominal tick (the rig waits this long after each command)
         self.dt = 1.0 / self.o.control_rate
+        #: s, rig time the present tick integrates: since the previous tick, within
+        #: [0, ``options.max_tick``]; ``long_ticks`` counts the ticks clamped to it
+        self.tick_dt = self.dt
+        self.long_ticks = 0
+        self._t_tick: float | None = None
         self.names = rig.cfg.axis_names
         self.frame = "base"
         self._crit_next = -math.inf
@@ -342,7 +358,9 @@ class TeleopSession:
         self.loop.start(a0)
         t0 = self.rig.now()
         self.p_des = None
+        self._t_tick = None
         while self.rig.now() - t0 < settle:
+            self._clock(self.rig.now())
             self._step(np.zeros(3))
         self.p_des = self.loop.estimated_tip().copy()
         #: rig time, s, at which the session took input (after the settle)
@@ -394,6 +412,18 @@ class TeleopSession:
         ev = self.kin.evaluate(self.loop.command)
         return ev.R @ v
 
+    def _clock(self, now: float) -> float:
+        """Rig time s since the previous tick (the nominal tick at the first), clamped to
+        [0, ``max_tick``] (a rig clock that steps back counts 0; a stall ``max_tick``); kept
+        as :attr:`tick_dt` for this tick's integration."""
+        dt = self.dt if self._t_tick is None else now - self._t_tick
+        self._t_tick = now
+        if dt > self.o.max_tick:
+            self.long_ticks += 1
+            dt = self.o.max_tick
+        self.tick_dt = max(0.0, dt)
+        return self.tick_dt
+
     def _step(self, v_base: np.ndarray) -> None:
         """One engine tick of the :class:`TeleopPolicy` at tip velocity ``v_base`` (3,) m/s
         (the fault state is read by :meth:`tick`)."""
@@ -405,6 +435,7 @@ class TeleopSession:
         if self.quit:
             return False
         now = self.rig.now()
+        dt = self._clock(now)
         try:
             cmd = self.source.poll(now) if self.source is not None else None
         except Exception as exc:   # noqa: BLE001 - a broken input device must stop the robot
@@ -432,7 +463,7 @@ class TeleopSession:
         v = np.zeros(3) if holding else self.v_cmd
         if self.target is None:
             p_est = self.loop.estimated_tip()
-            self.p_des = self.p_des + v * self.dt
+            self.p_des = self.p_des + v * dt
             lead = self.p_des - p_est
             n = float(np.linalg.norm(lead))
             if n > self.o.max_lead:
