@@ -167,6 +167,7 @@ class TrackerServer:
         self.samples_sent = 0
         self._started = False
         self._next_truth_now = -math.inf
+        self._killed = False
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -174,6 +175,12 @@ class TrackerServer:
     def start(self) -> None:
         self.tracker.connect()
         self._started = True
+
+    def kill(self) -> None:
+        """Fail at the next :meth:`poll`, as a tracker server that died (the emulator closes
+        it, its clients see the link drop); safe from a signal handler or another thread.
+        ``tacter rig-emulator`` does this on SIGUSR1, to rehearse a lost tracker."""
+        self._killed = True
 
     def close(self) -> None:
         for c, _ in self.clients:
@@ -203,6 +210,8 @@ class TrackerServer:
     def poll(self, wall_minus_dev: float) -> None:
         """Record the device state, accept clients, send every sample now due.
         ``wall_minus_dev``: Unix time minus device time, s (header time stamps)."""
+        if self._killed:
+            raise ConnectionAbortedError("killed (SIGUSR1 or kill())")
         if not self._started:
             self.start()
         self.truth.record()

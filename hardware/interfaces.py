@@ -26,7 +26,7 @@ import numpy as np
 
 from hardware.errors import NotConnectedError, RigFault
 from hardware.frames import FaultEvent, RigCommand, RigFrame, TrackerFrame
-from hardware.protocol import AxisMode, DeviceState, Severity
+from hardware.protocol import AxisMode, DeviceState, FaultCode, Severity
 from hardware.rig_config import RigConfig
 from hardware.safety import SafetySupervisor
 
@@ -251,6 +251,20 @@ class Rig(abc.ABC):
                 self._latched = None
                 self.safety.hold(self._latest().positions)
             self._log_simple("clear")
+
+    def latch_fault(self, code: FaultCode, message: str) -> FaultEvent:
+        """Hold for a fault found outside the rig (e.g. :attr:`FaultCode.TRACKER`: the tracker
+        the loop closes on failed): a host FAULT event with ``message`` (one line, for a
+        person) is queued, logged and latched like the rig's own, and the rig stops (a
+        ``stop`` in the log). Returns the event; :meth:`clear_faults` after fixing the cause.
+        """
+        self._require()
+        with self._lock:
+            ev = FaultEvent(t=self.now(), code=code, severity=Severity.FAULT, message=message,
+                            source="host")
+            self._take_events([ev])
+            self.stop()
+            return ev
 
     def events(self) -> list[FaultEvent]:
         """Fault and safety events since the last call, oldest first."""

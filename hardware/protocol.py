@@ -76,6 +76,7 @@ class FaultCode(enum.IntEnum):
     DRIVER = 12
     SENSOR = 13             # device / host: implausible sensor (non-finite, negative, stuck,
                             # encoder out of travel or jumping, time backwards, unknown state)
+    TRACKER = 14            # host only: the tip tracker failed during a run (link lost, silent)
 
 
 class Severity(enum.IntEnum):

@@ -467,28 +467,3 @@ def test_sigint_during_a_bench_run_holds_and_leaves_a_readable_log(bench, tmp_pa
     assert back.complete, back.torn               # the recorder closed cleanly
     kinds = [c.get("kind") for c in back.commands]
     assert "stop" in kinds[-3:], kinds[-5:]
-
-
-@pytest.mark.slow
-@pytest.mark.integration
-@pytest.mark.timeout(300)
-def test_scripted_teleop_over_the_bench(bench, tmp_path, robot):
-    """``tacter teleop --rig serial:PTY --tracker igtl:... --registration`` with a scripted
-    input: +z (advance) at 1 mm/s for 1.5 s, then nothing (input timeout: hold); the session
-    ends without a fault and the tip advanced."""
-    pty, port, truth = bench
-    script = tmp_path / "script.json"
-    script.write_text(json.dumps([{"t0_s": 0.5, "t1_s": 2.0, "velocity_mm_s": [0, 0, 1.0],
-                                   "frame": "base"}]))
-    r = _tacter("teleop", "--rig", f"serial:{pty}", "--tracker", f"igtl:127.0.0.1:{port}",
-                "--registration", str(_mounted_registration(truth, robot, tmp_path / "r.json")),
-                "--input", f"script:{script}", "--duration", "4", timeout=240)
-    assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
-    tips = [json.loads(line.split("tip ", 1)[1].split(" mm", 1)[0])
-            for line in r.stdout.splitlines() if line.startswith("t ")]
-    assert len(tips) >= 4, r.stdout
-    # 1.5 mm commanded along +z; teleop integrates the velocity over the nominal 5 ms tick,
-    # so on a loaded machine (8 ticks/s) the tip covers a fraction of it: the direction holds
-    dz = tips[-1][2] - tips[0][2]
-    assert dz > 0.1 and abs(tips[-1][0] - tips[0][0]) < dz, tips
-    assert "faults 0" in r.stdout, r.stdout[-800:]

@@ -68,3 +68,8 @@ BENCH_CLOSED_LOOP_MAX_M = 1.5e-3
 # gives mean errors within 0.2 mm (acceptance). Measured 0.03 mm apart on OS-IN-L (0.10 vs
 # 0.07 mm): EM noise and the bench's transport lag are what separates them.
 BENCH_VS_IN_PROCESS_M = 0.2e-3
+# A lost tracker during a closed-loop run (teleop, execute): the acceptance, rig time
+# from the tracker server's kill to the rig's TRACKER fault and STOP (the IGTL client sees the
+# closed socket at once and the loop reads the tracker every tick: one tick plus the
+# emulator's next poll, 5 ms; measured 10-40 ms).
+TRACKER_LOSS_HOLD_S = 0.3

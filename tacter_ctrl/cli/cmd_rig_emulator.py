@@ -1,4 +1,9 @@
-"""``tacter rig-emulator``: serve the simulated rig on a pseudo-terminal (PROTOCOL.md)."""
+"""``tacter rig-emulator``: serve the simulated rig on a pseudo-terminal (PROTOCOL.md).
+
+With ``--tracker-port`` it also serves the EM tracker (OpenIGTLink); SIGUSR1 kills that
+server (``kill -USR1 PID``: its clients see the link drop) while the rig keeps running, to
+rehearse a lost tracker.
+"""
 
 from __future__ import annotations
 
@@ -26,7 +31,8 @@ def register(subparsers) -> None:
                    help="serve the true tip seen by a simulated EM tracker on this TCP port "
                         "of 127.0.0.1 (0: pick a free one; the line 'IGTL 127.0.0.1:PORT' "
                         "says which); TRANSFORMs TipToTracker (tracker frame) and "
-                        "TrueTipToBase (truth, base frame), mm")
+                        "TrueTipToBase (truth, base frame), mm; SIGUSR1 kills this server "
+                        "(rehearse a lost tracker), the rig keeps running")
     t.add_argument("--tracker-transform", metavar="FILE",
                    help="JSON {'tracker_from_base_mm': 4x4} placing the tracker (default: "
                         "drawn from --seed)")
@@ -59,6 +65,10 @@ def run(args) -> int:
     tracker = None
     if args.tracker_port is not None:
         tracker = _tracker_server(args, device, plant)
+        import signal
+
+        if hasattr(signal, "SIGUSR1"):    # rehearse a lost tracker: the server dies, the rig runs
+            signal.signal(signal.SIGUSR1, lambda signum, frame: tracker.kill())
 
     def announce(line: str) -> None:
         print(line, flush=True)

@@ -7,9 +7,17 @@ Releasing the keys holds the tip after 0.3 s. The keyboard UI needs a terminal (
 a one-line error otherwise). ``--duration`` stops the session that many seconds of rig time
 after the estimator's settle, to the control tick. With
 ``--input script:FILE`` (JSON list of ``{"t0_s", "t1_s", "velocity_mm_s", "frame"}``) the
-session runs headless unless ``--ui`` is given, printing a status line twice a second.
+session runs headless unless ``--ui`` is given, printing a status line twice a second (the
+estimated tip, and the true tip where the rig knows it: the simulated rig, or the rig
+emulator with ``--truth igtl:HOST:PORT``).
 ``--igtl`` streams the tip (TRANSFORM) and shape (POINT list) to a 3D Slicer OpenIGTLink
 server and takes ``TACTER_Target`` POINT messages as targets (loopback: ``127.0.0.1:18944``).
+
+A fault ends the session with the rig holding: a lost tracker (``TrackerFault``: the
+OpenIGTLink server gone, a silent link), a rig fault, a failed input device. One line says
+why (``teleop stopped, the rig holds: tracker fault: ...``; a tracker fault is also a TRACKER
+event in the ``--log``), and the exit code is 1, as ``execute`` and ``run`` for a stopped run.
+Ctrl-C holds too (exit 130).
 """
 
 from __future__ import annotations
@@ -31,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "scenario's anatomy, input timeout -> hold.")
     p.add_argument("--scenario", help="scenario file (YAML; anatomy for the virtual fixture) "
                                       "or a shipped phantom's name (typical, narrow, deviated)")
-    add_rig_args(p, tracker_note="; teleop is closed loop and needs one")
+    add_rig_args(p, tracker_note="; teleop is closed loop and needs one", truth=True)
     p.add_argument("--input", default="keyboard",
                    help="'keyboard' (terminal UI) or 'script:FILE' (JSON velocity segments)")
     p.add_argument("--frame", default="base", choices=["base", "camera"],
@@ -151,7 +159,7 @@ def run(args) -> int:
     rig = make_rig(rig_spec, robot, cfg, seed=args.seed, log=args.log,
                    initial_positions=start)
     tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1,
-                           registration=args.registration, robot=robot)
+                           registration=args.registration, robot=robot, truth=args.truth)
     # built before the rig connects: its set-up must not run while a serial device's
     # heartbeat watchdog is armed (the device held before the first tick)
     session = TeleopSession(rig, model, tracker, scenario, source, opts, bridge=bridge)
@@ -168,14 +176,20 @@ def run(args) -> int:
         finally:
             if bridge is not None:
                 bridge.close()
+    if session.stopped is not None:
+        # one line: why the robot holds (a lost tracker, a rig fault); also in the log
+        print(f"teleop stopped, the rig holds: {session.stopped}", flush=True)
     st = session.status
     if st is not None:
         ran = "" if session.started_at is None else (
             f" after {st.t - session.started_at:.3f} s of teleoperation"
             + ("" if args.duration is None else f" (--duration {args.duration:g})"))
+        late = ("" if not session.long_ticks else
+                f"; {session.long_ticks} ticks longer than {opts.max_tick:g} s counted as "
+                f"{opts.max_tick:g} s (host too slow)")
         print(f"teleop ended at t {st.t:.2f} s{ran}: tip {np.round(st.tip * 1e3, 2).tolist()} "
-              f"mm, faults {len(session.faults)}")
-    return 1 if any("fault" in f for f in session.faults) else 0
+              f"mm, faults {len(session.faults)}{late}")
+    return 1 if session.stopped is not None or any("fault" in f for f in session.faults) else 0
 
 
 def _stop_quietly(rig) -> None:
@@ -209,7 +223,9 @@ def _headless(session, duration, intr) -> None:
             nxt[0] = st.t + 0.5
             c, k = st.clearance, st.critical
             link = "" if st.igtl is None else f" | Slicer {st.igtl}"
-            print(f"t {st.t:6.2f} s tip {np.round(st.tip * 1e3, 2).tolist()} mm "
+            true = ("" if st.tip_true is None else
+                    f"true {np.round(st.tip_true * 1e3, 3).tolist()} mm ")
+            print(f"t {st.t:6.2f} s tip {np.round(st.tip * 1e3, 2).tolist()} mm {true}"
                   f"err {st.error * 1e3:.2f} mm slack "
                   f"{c * 1e3 if math.isfinite(c) else float('nan'):.2f} mm critical "
                   f"{'> ' if 'band' in st.critical_structure else ''}"

@@ -101,6 +101,24 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"tacter {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        if not _caused_by_interrupt(exc):
+            raise
+        # Ctrl-C raised inside a C extension's callback comes back wrapped (CasADi's
+        # ``DM.__array__``: "SystemError: ... returned a result with an exception set")
+        print(f"tacter {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """True when a ``KeyboardInterrupt`` is in the exception's cause / context chain."""
+    seen = 0
+    e = exc.__cause__ or exc.__context__
+    while e is not None and seen < 20:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        e, seen = e.__cause__ or e.__context__, seen + 1
+    return False
 
 
 def _progress_to_stderr(command: str) -> None:

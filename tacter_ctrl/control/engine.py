@@ -50,8 +50,9 @@ from tacter_ctrl.control.executor import (
 )
 
 __all__ = ["ClosedLoopPolicy", "Commands", "OpenLoopPolicy", "Policy", "PreparedRun", "Recorder",
-           "RunSetup", "StartHold", "approach", "control_tick", "make_policy", "prepare_run",
-           "run_plan", "run_prepared", "run_ticks", "score", "send_axes", "true_tip"]
+           "RunSetup", "StartHold", "approach", "control_tick", "hold_for", "make_policy",
+           "prepare_run", "run_plan", "run_prepared", "run_ticks", "score", "send_axes",
+           "true_tip"]
 
 
 # ------------------------------------------------------------------- one tick on a rig
@@ -79,6 +80,31 @@ def control_tick(rig, policy: Commands, t: float, dt: float) -> bool:
     send_axes(rig, policy.command(t))
     rig.wait(dt)
     return rig.fault is None
+
+
+def hold_for(rig, exc: BaseException) -> str:
+    """Hold the rig for ``exc``, a fault raised while a loop ran on it; returns why, one line.
+
+    A :class:`~hardware.errors.TrackerFault` (the tracker the loop closes on failed: link
+    lost, silent, receiver thread failed) is latched on the rig as a host
+    :attr:`~hardware.protocol.FaultCode.TRACKER` fault with its message, so the telemetry log
+    says why the rig stopped; anything else just stops it (the rig's own faults are latched
+    and logged already). Never raises: a rig that cannot be reached any more is held by the
+    device's heartbeat watchdog.
+    """
+    from hardware.errors import TrackerFault
+    from hardware.protocol import FaultCode
+
+    tracker = isinstance(exc, TrackerFault)
+    line = f"{'tracker' if tracker else 'rig'} fault: {exc}"
+    try:
+        if tracker:
+            rig.latch_fault(FaultCode.TRACKER, str(exc))
+        else:
+            rig.stop()
+    except Exception:      # noqa: BLE001 - already faulted or the link is gone: it holds
+        pass
+    return line
 
 
 def true_tip(rig) -> np.ndarray | None:
@@ -678,7 +704,7 @@ def run_prepared(prep: PreparedRun, progress: Callable[[float], None] | None = N
         s.notes.extend(policy.finish())
     except (RigFault, SafetyViolation) as exc:
         completed = False
-        s.notes.append(f"stopped: {exc}")
+        s.notes.append(f"stopped: {hold_for(rig, exc)}")
     except BaseException:
         completed = False                   # Ctrl-C, a bug: the rig holds, then re-raise
         raise

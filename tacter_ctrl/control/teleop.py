@@ -11,7 +11,10 @@ Per tick: the input source is polled (:class:`InputSource`, ``poll(now) -> Teleo
 None``); a command older than ``input_timeout`` (0.3 s) means the operator let go: the
 velocity becomes zero and the tip *holds* closed loop at its desired point. The desired tip
 ``p_des`` integrates the commanded velocity (base frame; camera-frame commands are rotated by
-the estimated tip frame, the endoscope camera looking along the tip tangent); the controller
+the estimated tip frame, the endoscope camera looking along the tip tangent) over the rig
+time since the previous tick (not the nominal ``1/control_rate``: over a serial rig on a
+loaded machine ticks come 3-20x slower; a gap beyond ``max_tick`` counts as ``max_tick``),
+and so do the controller's step and speed caps; the controller
 gets ``v + k_p (p_des - p_est)`` with ``p_est`` the estimator's tip (EM + model), and
 :meth:`TipController.velocity` applies the axis, speed and tension limits, the singularity
 slow-down and the anatomy virtual fixture (slows within ``slow_clearance`` of a structure's
@@ -19,7 +22,10 @@ margin, stops at it). ``p_des`` never runs more than ``max_lead`` ahead of the e
 so nothing winds up against a fixture. A target point (from Slicer, :meth:`set_target`) is
 reached through IK (:class:`tacter_ctrl.ik.IKSolver`): the axis targets it gives are
 approached at the speed limits while the tip loop servoes onto the point.
-A rig fault or an input source that raises stops the rig (safe state).
+A rig fault, a tracker fault (:class:`~hardware.errors.TrackerFault`: the link lost, latched
+on the rig as a TRACKER fault by :func:`~tacter_ctrl.control.engine.hold_for`) or an input
+source that raises ends the session with the rig holding: :attr:`TeleopSession.stopped` says
+why in one line, :attr:`TeleopSession.fault` is what it stopped for.
 
 The tick runs on the run engine's pieces (:mod:`tacter_ctrl.control.engine`): the session's
 :class:`TeleopPolicy` is a policy with ``command(t)`` like the plan runs' open- and
@@ -45,7 +51,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from tacter_ctrl.control.engine import control_tick, true_tip
+from hardware.errors import RigFault
+from tacter_ctrl.control.engine import control_tick, hold_for, true_tip
 from tacter_ctrl.errors import InputError, TacterError
 
 __all__ = ["GamepadInput", "InputSource", "KeyboardInput", "ScriptedInput", "TeleopCommand",
@@ -342,6 +349,11 @@ class TeleopSession:
         self.a_goal = None
         self.quit = False
         self.faults: list[str] = []
+        #: why the session stopped on a fault, one line (None: quit, duration or running);
+        #: ``fault`` is what it stopped for: the exception (a TrackerFault: the tracker the
+        #: loop closes on failed) or the rig's latched FaultEvent
+        self.stopped: str | None = None
+        self.fault = None
         self.status: TeleopStatus | None = None
         self._next_bridge = -math.inf
         self._ik = None
@@ -352,7 +364,8 @@ class TeleopSession:
     # -- setup -------------------------------------------------------------------------------
     def start(self, settle: float = 1.0) -> None:
         """Reset the estimator at the rig's state and hold ``settle`` s closed loop (the
-        estimator converges on the EM tip) before taking input."""
+        estimator converges on the EM tip) before taking input. A rig or tracker fault
+        meanwhile ends the session (:attr:`stopped`; :meth:`tick` then returns False)."""
         f = self.rig.read()
         a0 = f.positions.copy()
         self.loop.start(a0)
@@ -361,7 +374,11 @@ class TeleopSession:
         self._t_tick = None
         while self.rig.now() - t0 < settle:
             self._clock(self.rig.now())
-            self._step(np.zeros(3))
+            try:
+                self._step(np.zeros(3))
+            except RigFault as exc:          # e.g. the tracker lost during the settle
+                self._fault_stop(exc)
+                return
         self.p_des = self.loop.estimated_tip().copy()
         #: rig time, s, at which the session took input (after the settle)
         self.started_at = self.rig.now()
@@ -439,7 +456,8 @@ class TeleopSession:
         try:
             cmd = self.source.poll(now) if self.source is not None else None
         except Exception as exc:   # noqa: BLE001 - a broken input device must stop the robot
-            self.faults.append(f"input source failed: {exc}")
+            self.fault = exc
+            self._fault_end(f"input source failed: {exc}")
             self._safe_stop()
             return False
         if cmd is not None:
@@ -471,7 +489,11 @@ class TeleopSession:
         if self.bridge is not None:
             for p in self.bridge.poll_targets():
                 self.set_target(p)
-        self._step(v)
+        try:
+            self._step(v)
+        except RigFault as exc:    # the tracker failed (TrackerFault), the link, a refusal
+            self._fault_stop(exc)
+            return False
         self._status(holding)
         if self.bridge is not None and now >= self._next_bridge:
             self._next_bridge = now + self.bridge_period
@@ -480,10 +502,26 @@ class TeleopSession:
             if ev.severity >= 2:
                 self.faults.append(f"{ev.code.name}: {ev.message}")
         if self.rig.fault is not None:
-            self.faults.append(f"rig fault: {self.rig.fault}")
+            self.fault = self.rig.fault
+            self._fault_end(f"rig fault: {self.rig.fault.code.name}: {self.rig.fault.message}")
             self._safe_stop()
             return False
         return True
+
+    def _fault_end(self, line: str) -> None:
+        self.faults.append(line)
+        self.stopped = line
+
+    def _fault_stop(self, exc: RigFault) -> None:
+        """End the session on ``exc`` raised by a tick: the rig holds for it (a tracker
+        fault latched as a TRACKER fault, logged), one line in :attr:`stopped`."""
+        self.fault = exc
+        self._fault_end(hold_for(self.rig, exc))
+        self.quit = True
+        try:
+            self._status(True)
+        except Exception:      # noqa: BLE001 - the rig is gone too: it holds
+            pass
 
     def _hold_step(self) -> None:
         self.v_cmd = np.zeros(3)

@@ -1,0 +1,388 @@
+"""Teleop and plan runs on the bench (issue 13): over the serial rig and the registered
+OpenIGTLink tracker, a scripted teleop session moves the commanded distance and holds on input
+timeout; a tracker server killed mid-run makes the controller hold within 0.3 s with a typed
+fault (``TrackerFault`` on the host, a ``TRACKER`` fault event on the rig and in its telemetry
+log) and one line saying why, exit 1; SIGINT during teleop ends in a hold (exit 130) with the
+log readable.
+
+In the default run: the emulator in process (``SimDevice`` + ``DeviceEmulator`` on a pty + its
+``TrackerServer``), the server killed at a known rig time during a ``TeleopSession``. Slow: the
+CLI (``tacter teleop`` / ``execute``) against ``tacter rig-emulator`` in its own process, the
+tracker server killed by SIGUSR1 to the emulator, timed on the telemetry log's host clock."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from tolerances_ctrl import TELEOP_DISPLACEMENT_M, TELEOP_HOLD_DRIFT_M
+from tolerances_hw import BENCH_START_S, POSITION_SETTLE_M, TRACKER_LOSS_HOLD_S
+
+from hardware.emulator import DeviceEmulator, TrackerServer, open_pty
+from hardware.errors import TrackerFault
+from hardware.protocol import FaultCode
+from hardware.registration import Registration, robot_identity, save_registration
+from hardware.sim_device import SimDevice
+from hardware.telemetry import read_log
+
+pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="needs Linux ptys")
+
+
+# ----------------------------------------------------------------------------- the checks
+def _check_held_for_the_tracker(log_path, t_kill: float, clock: str = "rig") -> dict:
+    """The log holds one TRACKER fault event (host, FAULT, the lost link in its message) and
+    the host's STOP, both within :data:`TRACKER_LOSS_HOLD_S` of the kill, no setpoint after the
+    stop, and it closed cleanly. ``t_kill`` on the rig clock (``clock="rig"``: the log then
+    runs on 0.5 s after the stop, and the axes must have come to rest and stayed there) or the
+    host's wall clock (``"wall"``: the log's log times; the CLI closes the rig at once).
+    Returns the event."""
+    back = read_log(log_path)
+    assert back.complete, back.torn                  # the recorder closed cleanly
+    k_ev = [i for i, e in enumerate(back.events) if e["code"] == "TRACKER"]
+    assert len(k_ev) == 1, back.events[-3:]
+    ev = back.events[k_ev[0]]
+    assert "link lost" in ev["message"] and ev["severity"] == "FAULT" and \
+        ev["source"] == "host", ev
+    wall = clock == "wall"
+    t_ev = back.log_times["event"][k_ev[0]] if wall else ev["t"]
+    assert 0.0 <= t_ev - t_kill <= TRACKER_LOSS_HOLD_S, (t_ev, t_kill)
+    k_stop = [i for i, c in enumerate(back.commands) if c.get("kind") == "stop"
+              and (back.log_times["command"][i] if wall else c["t"]) >= t_kill]
+    assert k_stop, back.commands[-3:]
+    c_stop = back.commands[k_stop[0]]
+    t_stop = back.log_times["command"][k_stop[0]] if wall else c_stop["t"]
+    assert t_stop - t_kill <= TRACKER_LOSS_HOLD_S, (t_stop, t_kill)
+    assert not [c for c in back.commands[k_stop[0]:] if c.get("kind") == "setpoint"], \
+        "setpoints after the hold"
+    if wall:
+        return ev
+    # held: the axes come to rest (decelerating, the drive's lag: 0.1-0.15 s measured) and
+    # stay there, within the position loop's settling (a couple of encoder counts)
+    later = np.array([f["positions"] for f in back.frames if f["t"] >= c_stop["t"] + 0.2])
+    assert len(later) > 50, len(later)
+    assert np.max(np.ptp(later, axis=0)) <= POSITION_SETTLE_M, np.ptp(later, axis=0)
+    return ev
+
+
+def _registration(robot, tracker_T_base, path):
+    """The exact registration (tracker <- base inverted), as ``tacter register`` recovers it."""
+    M = np.linalg.inv(np.asarray(tracker_T_base, dtype=float))
+    name, sha = robot_identity(robot)
+    return save_registration(Registration(M, name, sha, 0.0, 0.0, 0, 0), path)
+
+
+# ------------------------------------------------------------ the emulator in this process
+class _SharedGilDevice(SimDevice):
+    """The emulated device with its host watchdog kept quiet: here the host and the emulator
+    share one interpreter, so a 200 ms starvation of both by a loaded test machine would trip
+    it (seen 2 in 10 runs before the tracker was killed); the watchdog has its own tests and
+    runs in the CLI cases below (the emulator in its own process)."""
+
+    def step(self) -> None:
+        if self._last_host is not None:
+            self._last_host = self.t
+        super().step()
+
+
+@pytest.fixture
+def emulated(robot, rig_cfg, tmp_path):
+    """(pty path, tracker server, registration file): the emulator served from a thread of
+    this process, its tracker registered exactly."""
+    from hardware.plants import StiffnessPlant
+
+    dev = _SharedGilDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None)
+    master, slave, path = open_pty()
+    server = TrackerServer(dev, 0)
+    emu = DeviceEmulator(dev, master, tracker=server)
+    stop = threading.Event()
+    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
+    th.start()
+    try:
+        yield path, server, _registration(robot, server.T, tmp_path / "reg.json")
+    finally:
+        stop.set()
+        th.join(5)
+        server.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_killing_the_tracker_server_mid_teleop_holds_within_0_3_s(emulated, robot, model,
+                                                                   tmp_path):
+    """Scripted +z teleop over the serial rig; the tracker server is killed 0.8 s in: the
+    session ends within 0.3 s of rig time, the rig latched a TRACKER fault and stopped, the
+    session's one-line reason names the lost link, and the telemetry log says so."""
+    from hardware.factory import make_tracker
+    from hardware.serial_rig import SerialRig
+    from tacter_ctrl.control.teleop import ScriptedInput, TeleopSession
+
+    path, server, reg = emulated
+    log = tmp_path / "teleop.mcap"
+    rig = SerialRig(path, robot, log=log)
+    tracker = make_tracker(f"igtl:127.0.0.1:{server.port}", rig, registration=reg,
+                           robot=robot)
+    # built before the rig connects, as the CLI does
+    session = TeleopSession(rig, model, tracker,
+                            source=ScriptedInput([(0.0, 30.0, (0.0, 0.0, 0.5e-3))]))
+    t_kill = None
+    with rig, tracker:
+        session.start(settle=0.3)
+        while session.tick():
+            if t_kill is None and rig.now() - session.started_at >= 0.8:
+                t_kill = rig.now()
+                server.kill()
+            assert rig.now() - session.started_at < 10.0, "never stopped"
+        t_end = rig.now()
+        fault = rig.fault
+        time.sleep(0.5)                                  # frames of the hold, logged
+    assert t_kill is not None and t_end - t_kill <= TRACKER_LOSS_HOLD_S, (t_end, t_kill)
+    print(f"teleop held {(fault.t - t_kill) * 1e3:.0f} ms after the kill: {session.stopped}")
+    assert isinstance(session.fault, TrackerFault)
+    assert fault is not None and fault.code == FaultCode.TRACKER
+    line = session.stopped
+    assert line.startswith("tracker fault: ") and "link lost" in line and "\n" not in line
+    assert session.status.holding and line in session.status.faults
+    ev = _check_held_for_the_tracker(log, t_kill)
+    assert ev["t"] == pytest.approx(fault.t)
+
+
+# ------------------------------------------------------- the CLI against the emulator process
+@pytest.fixture
+def bench(tmp_path):
+    """``tacter rig-emulator --pty --tracker-port 0`` in its own process: (process, pty path,
+    tracker port, registration file of the hidden transform into the base as mounted)."""
+    truth = tmp_path / "truth.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tacter_ctrl.cli.main", "rig-emulator", "--pty",
+         "--tracker-port", "0", "--seed", "3", "--duration", "300", "--idle-exit", "5",
+         "--truth-file", str(truth)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines: list[str] = []
+
+    def read():
+        for _ in range(2):
+            lines.append(proc.stdout.readline().strip())
+    th = threading.Thread(target=read, daemon=True)
+    th.start()
+    th.join(BENCH_START_S)
+    try:
+        assert len(lines) == 2 and lines[0].startswith("PTY ") and \
+            lines[1].startswith("IGTL 127.0.0.1:"), lines
+        M = np.array(json.loads(truth.read_text())["tracker_from_robot_base_mm"], dtype=float)
+        M[:3, 3] *= 1e-3
+        from tacter_ctrl.robot_file import load_robot
+        yield (proc, lines[0].split(" ", 1)[1], int(lines[1].rsplit(":", 1)[1]),
+               _registration(load_robot(), M, tmp_path / "reg.json"))
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+
+
+class _Cli:
+    """``tacter ARGS`` in its own process, its output read line by line as it comes."""
+
+    def __init__(self, *args):
+        self.proc = subprocess.Popen([sys.executable, "-m", "tacter_ctrl.cli.main", *args],
+                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.out: dict[str, list[str]] = {"stdout": [], "stderr": []}
+        self.threads = [threading.Thread(target=self._pump, args=(n,), daemon=True)
+                        for n in self.out]
+        for th in self.threads:
+            th.start()
+
+    def _pump(self, name):
+        for line in getattr(self.proc, name):
+            self.out[name].append(line)
+
+    def wait_for(self, prefix: str, timeout: float = 120.0) -> None:
+        """Until a stdout line starts with ``prefix`` (fails if the process ends first)."""
+        deadline = time.monotonic() + timeout
+        while not any(ln.startswith(prefix) for ln in self.out["stdout"]):
+            assert self.proc.poll() is None, self.text("stderr")
+            assert time.monotonic() < deadline, self.text("stderr")
+            time.sleep(0.02)
+
+    def finish(self, timeout: float = 60.0) -> int:
+        try:
+            self.proc.wait(timeout=timeout)
+        finally:
+            self.proc.kill()
+            self.proc.wait()
+        for th in self.threads:
+            th.join(5)
+        return self.proc.returncode
+
+    def text(self, name: str) -> str:
+        return "".join(self.out[name])
+
+
+def _kill_tracker_server(emulator, log) -> float:
+    """SIGUSR1 to the emulator once its frames flow into ``log`` for 1 s; host wall time."""
+    deadline = time.monotonic() + 120
+    while not (log.exists() and log.stat().st_size > 20000):
+        assert time.monotonic() < deadline, "no frames logged"
+        time.sleep(0.05)
+    time.sleep(1.0)
+    t = time.time()
+    os.kill(emulator.pid, signal.SIGUSR1)
+    return t
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_lost_tracker_during_bench_teleop_holds_says_why_and_exits_1(bench, tmp_path):
+    """``tacter teleop`` over the serial rig and the registered tracker; the emulator's tracker
+    server is killed (SIGUSR1) mid-session: one line on stdout says the rig holds for the lost
+    tracker, exit 1 (a fault, as a stopped ``execute``), no traceback; the log has the TRACKER
+    fault and the STOP within 0.3 s of the kill and closed cleanly."""
+    emulator, pty, port, reg = bench
+    script = tmp_path / "s.json"
+    script.write_text(json.dumps([{"t0_s": 0, "t1_s": 600, "velocity_mm_s": [0, 0, 0.5]}]))
+    log = tmp_path / "teleop.mcap"
+    cli = _Cli("teleop", "--rig", f"serial:{pty}", "--tracker", f"igtl:127.0.0.1:{port}",
+               "--registration", str(reg), "--input", f"script:{script}", "--log", str(log))
+    cli.wait_for("t ")
+    t_kill = _kill_tracker_server(emulator, log)
+    rc = cli.finish()
+    out, err = cli.text("stdout"), cli.text("stderr")
+    assert rc == 1, out[-1500:] + err[-1500:]
+    assert "Traceback" not in err, err[-2000:]
+    said = [ln for ln in out.splitlines() if ln.startswith("teleop stopped")]
+    assert len(said) == 1, out[-1500:]
+    assert said[0].startswith("teleop stopped, the rig holds: tracker fault: ") and \
+        "link lost" in said[0], said
+    _check_held_for_the_tracker(log, t_kill, clock="wall")
+    assert subprocess.run([sys.executable, "-m", "tacter_ctrl.cli.main", "log", "show",
+                           str(log), "--no-png"], capture_output=True, timeout=120
+                          ).returncode == 0
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_lost_tracker_during_bench_execute_holds_says_why_and_exits_1(bench, tmp_path, model):
+    """``tacter execute`` of an 8 s plan over the bench; the tracker server is killed mid-run:
+    STOPPED, the note names the lost tracker, exit 1; the log has the TRACKER fault and the
+    STOP within 0.3 s of the kill and closed cleanly."""
+    from test_bench_e2e import _short_plan_file
+
+    emulator, pty, port, reg = bench
+    _short_plan_file(model, tmp_path / "plan.json", duration=8.0)
+    log = tmp_path / "run.mcap"
+    cli = _Cli("execute", str(tmp_path / "plan.json"), "--rig", f"serial:{pty}", "--tracker",
+               f"igtl:127.0.0.1:{port}", "--registration", str(reg), "--log", str(log))
+    t_kill = _kill_tracker_server(emulator, log)
+    rc = cli.finish()
+    out, err = cli.text("stdout"), cli.text("stderr")
+    assert rc == 1, out[-1500:] + err[-1500:]
+    assert "Traceback" not in err and "STOPPED" in out, out[-1500:] + err[-1500:]
+    said = [ln for ln in out.splitlines() if "note: stopped: " in ln]
+    assert len(said) == 1 and "tracker fault: " in said[0] and "link lost" in said[0], out
+    _check_held_for_the_tracker(log, t_kill, clock="wall")
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_sigint_during_bench_teleop_holds_and_leaves_a_readable_log(bench, tmp_path):
+    """Ctrl-C (SIGINT) to ``tacter teleop`` over the serial rig mid-session: exit 130 with one
+    line, the host's STOP last in the telemetry log, which closed cleanly, and ``tacter log
+    show`` reads it."""
+    _, pty, port, reg = bench
+    script = tmp_path / "s.json"
+    script.write_text(json.dumps([{"t0_s": 0, "t1_s": 600, "velocity_mm_s": [0, 0, 0.5]}]))
+    log = tmp_path / "teleop.mcap"
+    cli = _Cli("teleop", "--rig", f"serial:{pty}", "--tracker", f"igtl:127.0.0.1:{port}",
+               "--registration", str(reg), "--input", f"script:{script}", "--log", str(log))
+    cli.wait_for("t ")
+    time.sleep(1.0)
+    cli.proc.send_signal(signal.SIGINT)
+    rc = cli.finish(timeout=30)
+    err = cli.text("stderr")
+    assert rc == 130, err[-2000:]
+    assert "Traceback" not in err, err[-2000:]
+    assert err.strip().splitlines()[-1] == "tacter teleop: interrupted", err[-2000:]
+    back = read_log(log)
+    assert back.complete, back.torn
+    assert back.frames, "no frames logged"
+    kinds = [c.get("kind") for c in back.commands]
+    assert "stop" in kinds[-3:] and "setpoint" in kinds, kinds[-5:]
+    r = subprocess.run([sys.executable, "-m", "tacter_ctrl.cli.main", "log", "show", str(log),
+                        "--no-png"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "frames" in r.stdout, r.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+@pytest.mark.timeout(300)
+def test_scripted_teleop_over_the_bench_moves_the_commanded_distance(bench, tmp_path):
+    """``tacter teleop --rig serial:PTY --tracker igtl:... --registration --truth`` with a
+    scripted +z (advance) at 1 mm/s for 1.5 s: the emulator's true tip moves 1.5 mm (within
+    the in-process tolerance: the registration is exact, the estimator's error is what is
+    left) however slowly the loaded machine ticks, then holds on input timeout (HOLD, the
+    tip stays); the session ends without a fault."""
+    _, pty, port, reg = bench
+    script = tmp_path / "script.json"
+    # a zero command at 3.9-4.0 s keeps the session (the script quits after its last segment)
+    script.write_text(json.dumps([
+        {"t0_s": 0.5, "t1_s": 2.0, "velocity_mm_s": [0, 0, 1.0], "frame": "base"},
+        {"t0_s": 3.9, "t1_s": 4.0, "velocity_mm_s": [0, 0, 0], "frame": "base"}]))
+    r = subprocess.run(
+        [sys.executable, "-m", "tacter_ctrl.cli.main", "teleop", "--rig", f"serial:{pty}",
+         "--tracker", f"igtl:127.0.0.1:{port}", "--registration", str(reg), "--truth",
+         f"igtl:127.0.0.1:{port}", "--input", f"script:{script}", "--duration", "4.2"],
+        capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
+    print(r.stdout[-1500:])
+    rows = []
+    for line in r.stdout.splitlines():
+        if line.startswith("t ") and " true " in line:
+            t = float(line.split()[1])
+            true = json.loads(line.split(" true ", 1)[1].split(" mm", 1)[0])
+            rows.append((t, np.array(true) * 1e-3, " HOLD " in line))
+    assert len(rows) >= 6, r.stdout
+    t = np.array([x[0] for x in rows]) - rows[0][0]
+    P = np.array([x[1] for x in rows])
+    before, after = P[t < 0.5], P[(t > 3.0) & (t < 3.9)]
+    assert len(before) and len(after), t
+    moved = after.mean(axis=0) - before.mean(axis=0)
+    assert np.linalg.norm(moved - np.array([0.0, 0.0, 1.5e-3])) <= TELEOP_DISPLACEMENT_M, \
+        (moved, r.stdout[-1500:])
+    held = [x for x, tt in zip(rows, t, strict=True) if 2.4 < tt < 3.9]
+    assert held and all(x[2] for x in held), r.stdout[-1500:]     # input timeout: HOLD
+    drift = np.ptp(np.array([x[1] for x in held]), axis=0)
+    assert np.linalg.norm(drift) <= TELEOP_HOLD_DRIFT_M, drift
+    assert "faults 0" in r.stdout, r.stdout[-800:]
+
+
+def test_a_ctrl_c_wrapped_by_a_c_extension_is_still_an_interrupt(monkeypatch, capsys):
+    """SIGINT inside a CasADi call during a control tick usually comes back as ``SystemError:
+    <function DM.__array__> returned a result with an exception set`` with the
+    KeyboardInterrupt as its cause (2949 of 3000 timed interrupts of ``np.asarray(DM)``); the
+    CLI treats it as Ctrl-C: one line, exit 130 (it was a traceback and exit 1)."""
+    from tacter_ctrl.cli import cmd_fk
+    from tacter_ctrl.cli.main import main
+
+    def interrupted_in_c(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as ki:
+            raise SystemError("<function DM.__array__> returned a result with an exception "
+                              "set") from ki
+    monkeypatch.setattr(cmd_fk, "run", interrupted_in_c)
+    assert main(["fk"]) == 130
+    assert capsys.readouterr().err.strip() == "tacter fk: interrupted"
+
+    def plain_bug(args):
+        raise SystemError("a real bug")
+    monkeypatch.setattr(cmd_fk, "run", plain_bug)
+    with pytest.raises(SystemError, match="a real bug"):
+        main(["fk"])
