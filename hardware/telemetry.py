@@ -336,6 +336,10 @@ def summarize(log: Log) -> str:
         lines.append(f"    t={e['t']:.3f} s {e['code']} {e['severity']}: {e['message']}")
     if len(log.events) > 10:
         lines.append(f"    ... {len(log.events) - 10} more")
+        # why the rig held: every fault (or estop) after the first ten, the last ten of them
+        late = [e for e in log.events[10:] if e["severity"] in ("FAULT", "ESTOP")]
+        for e in late[-10:]:
+            lines.append(f"    t={e['t']:.3f} s {e['code']} {e['severity']}: {e['message']}")
     if log.tracker:
         valid = sum(1 for f in log.tracker if f["valid"])
         lines.append(f"  tracker  {len(log.tracker)} samples, {len(log.tracker) - valid} gaps")

@@ -30,7 +30,7 @@ from hardware.errors import TrackerFault
 from hardware.protocol import FaultCode
 from hardware.registration import Registration, robot_identity, save_registration
 from hardware.sim_device import SimDevice
-from hardware.telemetry import read_log
+from hardware.telemetry import read_log, summarize
 
 pytestmark = pytest.mark.skipif(sys.platform != "linux", reason="needs Linux ptys")
 
@@ -151,6 +151,23 @@ def test_killing_the_tracker_server_mid_teleop_holds_within_0_3_s(emulated, robo
     assert session.status.holding and line in session.status.faults
     ev = _check_held_for_the_tracker(log, t_kill)
     assert ev["t"] == pytest.approx(fault.t)
+    assert " TRACKER FAULT: " in summarize(read_log(log))      # what `tacter log show` prints
+
+
+def test_log_show_names_the_fault_after_many_warnings(tmp_path):
+    """``tacter log show`` lists the first ten events, and every fault after them: a TRACKER
+    fault after a run's clamp warnings is still named."""
+    from hardware.frames import FaultEvent
+    from hardware.protocol import Severity
+    from hardware.telemetry import TelemetryRecorder
+
+    with TelemetryRecorder(tmp_path / "l.mcap") as rec:
+        for k in range(15):
+            rec.event(FaultEvent(0.01 * k, FaultCode.SPEED_LIMIT, Severity.WARNING, "clamped"))
+        rec.event(FaultEvent(1.0, FaultCode.TRACKER, Severity.FAULT, "link lost (closed)"))
+    text = summarize(read_log(tmp_path / "l.mcap"))
+    assert "t=1.000 s TRACKER FAULT: link lost (closed)" in text, text
+    assert text.count("SPEED_LIMIT WARNING: clamped") == 10
 
 
 # ------------------------------------------------------- the CLI against the emulator process
@@ -260,9 +277,9 @@ def test_lost_tracker_during_bench_teleop_holds_says_why_and_exits_1(bench, tmp_
     assert said[0].startswith("teleop stopped, the rig holds: tracker fault: ") and \
         "link lost" in said[0], said
     _check_held_for_the_tracker(log, t_kill, clock="wall")
-    assert subprocess.run([sys.executable, "-m", "tacter_ctrl.cli.main", "log", "show",
-                           str(log), "--no-png"], capture_output=True, timeout=120
-                          ).returncode == 0
+    r = subprocess.run([sys.executable, "-m", "tacter_ctrl.cli.main", "log", "show", str(log),
+                        "--no-png"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and " TRACKER FAULT: " in r.stdout, r.stdout[-1500:]
 
 
 @pytest.mark.slow

@@ -184,11 +184,13 @@ def run(args) -> int:
         ran = "" if session.started_at is None else (
             f" after {st.t - session.started_at:.3f} s of teleoperation"
             + ("" if args.duration is None else f" (--duration {args.duration:g})"))
+        span = 0.0 if session.started_at is None else st.t - session.started_at
+        rate = f" ({session.ticks / span:.0f}/s)" if span > 0 else ""
         late = ("" if not session.long_ticks else
                 f"; {session.long_ticks} ticks longer than {opts.max_tick:g} s counted as "
                 f"{opts.max_tick:g} s (host too slow)")
         print(f"teleop ended at t {st.t:.2f} s{ran}: tip {np.round(st.tip * 1e3, 2).tolist()} "
-              f"mm, faults {len(session.faults)}{late}")
+              f"mm, faults {len(session.faults)}; {session.ticks} ticks{rate}{late}")
     return 1 if session.stopped is not None or any("fault" in f for f in session.faults) else 0
 
 

@@ -337,6 +337,8 @@ class TeleopSession:
         #: [0, ``options.max_tick``]; ``long_ticks`` counts the ticks clamped to it
         self.tick_dt = self.dt
         self.long_ticks = 0
+        #: ticks taken since :meth:`start` (the rate over a serial rig: ``ticks`` / rig time)
+        self.ticks = 0
         self._t_tick: float | None = None
         self.names = rig.cfg.axis_names
         self.frame = "base"
@@ -453,6 +455,7 @@ class TeleopSession:
             return False
         now = self.rig.now()
         dt = self._clock(now)
+        self.ticks += 1
         try:
             cmd = self.source.poll(now) if self.source is not None else None
         except Exception as exc:   # noqa: BLE001 - a broken input device must stop the robot
