@@ -8,8 +8,8 @@ a one-line error otherwise). ``--duration`` stops the session that many seconds 
 after the estimator's settle, to the control tick. With
 ``--input script:FILE`` (JSON list of ``{"t0_s", "t1_s", "velocity_mm_s", "frame"}``) the
 session runs headless unless ``--ui`` is given, printing a status line twice a second (the
-estimated tip, and the true tip where the rig knows it: the simulated rig, or the rig
-emulator with ``--truth igtl:HOST:PORT``).
+estimated tip, the true tip where the rig knows it: the simulated rig, or the rig emulator
+with ``--truth igtl:HOST:PORT``, and the setpoint the controller drives the tip to).
 ``--igtl`` streams the tip (TRANSFORM) and shape (POINT list) to a 3D Slicer OpenIGTLink
 server and takes ``TACTER_Target`` POINT messages as targets (loopback: ``127.0.0.1:18944``).
 
@@ -228,6 +228,7 @@ def _headless(session, duration, intr) -> None:
             true = ("" if st.tip_true is None else
                     f"true {np.round(st.tip_true * 1e3, 3).tolist()} mm ")
             print(f"t {st.t:6.2f} s tip {np.round(st.tip * 1e3, 2).tolist()} mm {true}"
+                  f"setpoint {np.round(st.desired * 1e3, 3).tolist()} mm "
                   f"err {st.error * 1e3:.2f} mm slack "
                   f"{c * 1e3 if math.isfinite(c) else float('nan'):.2f} mm critical "
                   f"{'> ' if 'band' in st.critical_structure else ''}"
