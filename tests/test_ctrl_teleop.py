@@ -27,6 +27,7 @@ from tacter_ctrl.control.teleop import (
     KeyboardInput,
     ScriptedInput,
     TeleopError,
+    TeleopOptions,
     TeleopSession,
 )
 from tacter_ctrl.errors import InputError
@@ -209,6 +210,9 @@ def test_teleop_needs_a_tracker(env):
     robot, model, cfg = env
     with SimulatedRig(robot, cfg, seed=0) as rig, pytest.raises(TeleopError, match="tracker"):
         TeleopSession(rig, model, None)
+    with SimulatedRig(robot, cfg, seed=0) as rig, SimulatedTracker(rig) as tr, \
+            pytest.raises(TeleopError, match="max_tick"):
+        TeleopSession(rig, model, tr, options=TeleopOptions(max_tick=0.0))
 
 
 @pytest.mark.integration

@@ -13,9 +13,9 @@ velocity becomes zero and the tip *holds* closed loop at its desired point. The 
 ``p_des`` integrates the commanded velocity (base frame; camera-frame commands are rotated by
 the estimated tip frame, the endoscope camera looking along the tip tangent) over the rig
 time since the previous tick (not the nominal ``1/control_rate``: over a serial rig on a
-loaded machine ticks come 3-20x slower; a gap beyond ``max_tick`` counts as ``max_tick``),
-and so do the controller's step and speed caps; the controller
-gets ``v + k_p (p_des - p_est)`` with ``p_est`` the estimator's tip (EM + model), and
+loaded machine ticks came 2-4x slower, measured; a gap beyond ``max_tick`` counts as
+``max_tick``), and so do the controller's step and speed caps; the controller gets
+``v + k_p (p_des - p_est)`` with ``p_est`` the estimator's tip (EM + model), and
 :meth:`TipController.velocity` applies the axis, speed and tension limits, the singularity
 slow-down and the anatomy virtual fixture (slows within ``slow_clearance`` of a structure's
 margin, stops at it). ``p_des`` never runs more than ``max_lead`` ahead of the estimated tip,
@@ -318,6 +318,9 @@ class TeleopSession:
         if tracker is None:
             raise TeleopError("teleop closes the loop on the EM tracker; connect one")
         self.o = options or TeleopOptions()
+        if not (self.o.max_tick > 0 and self.o.control_rate > 0):
+            raise TeleopError(f"TeleopOptions: max_tick ({self.o.max_tick:g} s) and "
+                              f"control_rate ({self.o.control_rate:g} Hz) must be > 0")
         self.rig, self.model, self.tracker = rig, model, tracker
         self.source = source
         self.bridge = bridge
