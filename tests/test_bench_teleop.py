@@ -406,3 +406,60 @@ def test_a_ctrl_c_wrapped_by_a_c_extension_is_still_an_interrupt(monkeypatch, ca
     monkeypatch.setattr(cmd_fk, "run", plain_bug)
     with pytest.raises(SystemError, match="a real bug"):
         main(["fk"])
+
+
+class _TrackerThatDies:
+    """A tracker whose link is lost after ``after`` reads: it raises the ``TrackerFault`` an
+    ``IGTLTracker`` latches when its server goes away, at every read from then on."""
+
+    def __init__(self, inner, after: int):
+        self.inner, self.after, self.reads = inner, after, 0
+
+    def read(self):
+        self.reads += 1
+        if self.reads > self.after:
+            raise TrackerFault("OpenIGTLink 127.0.0.1:1, tracker 'TipToTracker': link lost "
+                               "(connection closed by the server); the run holds")
+        return self.inner.read()
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+
+def test_a_plan_run_holds_for_a_lost_tracker_with_the_reason_in_the_log(robot, model, rig_cfg,
+                                                                       tmp_path):
+    """The run engine (``tacter execute`` / ``run``) on the simulated rig, the tracker lost
+    mid-run: not completed, the note names the tracker fault, the rig latched a TRACKER fault
+    at that tick and stopped, and the log has the event before its stop."""
+    from hardware.sim_rig import SimulatedRig
+    from hardware.sim_tracker import SimulatedTracker
+    from tacter_ctrl.control.engine import prepare_run, run_prepared
+    from tacter_ctrl.control.executor import ExecutionOptions
+    from tacter_ctrl.experiments.trajectories import paper_configurations
+
+    plan = paper_configurations(model, n_poses=4, duration=1.0, only=("OS-IN-L",))["OS-IN-L"]
+    log = tmp_path / "run.mcap"
+    with SimulatedRig(robot, rig_cfg, seed=3, log=log) as rig, \
+            SimulatedTracker(rig, seed=4) as st:
+        tracker = _TrackerThatDies(st, after=10 ** 9)
+        prep = prepare_run(plan, rig, model, tracker=tracker, options=ExecutionOptions(
+            acquire_time=0.2, hold_settle=0.1, max_hold=0.5, reconfigure=False))
+        seen = {}
+
+        def progress(f):
+            if f >= 0.3 and not seen:
+                seen["t"], tracker.after = rig.now(), tracker.reads   # lost from now on
+        res = run_prepared(prep, progress)
+        fault = rig.fault
+    assert seen and not res.completed, res.summary()
+    stopped = [n for n in res.notes if n.startswith("stopped: ")]
+    assert stopped == ["stopped: tracker fault: OpenIGTLink 127.0.0.1:1, tracker 'TipToTracker'"
+                       ": link lost (connection closed by the server); the run holds"], res.notes
+    assert fault is not None and fault.code == FaultCode.TRACKER
+    assert 0.0 <= fault.t - seen["t"] <= 2 * prep.s.dtc + 1e-9     # the next tick
+    back = read_log(log)
+    assert back.complete, back.torn
+    k = [i for i, e in enumerate(back.events) if e["code"] == "TRACKER"]
+    assert len(k) == 1 and back.events[k[0]]["t"] == pytest.approx(fault.t)
+    stops = [c["t"] for c in back.commands if c.get("kind") == "stop"]
+    assert stops and min(s for s in stops if s >= fault.t - 1e-9) == pytest.approx(fault.t)
