@@ -256,16 +256,18 @@ def _kill_tracker_server(emulator, log) -> float:
 @pytest.mark.integration
 @pytest.mark.timeout(300)
 def test_lost_tracker_during_bench_teleop_holds_says_why_and_exits_1(bench, tmp_path):
-    """``tacter teleop`` over the serial rig and the registered tracker; the emulator's tracker
-    server is killed (SIGUSR1) mid-session: one line on stdout says the rig holds for the lost
-    tracker, exit 1 (a fault, as a stopped ``execute``), no traceback; the log has the TRACKER
-    fault and the STOP within 0.3 s of the kill and closed cleanly."""
+    """``tacter teleop`` over the serial rig and the registered tracker (and the truth tap,
+    ``--truth``: a second link to the same server, which may notice first); the emulator's
+    tracker server is killed (SIGUSR1) mid-session: one line on stdout says the rig holds for
+    the lost tracker, exit 1 (a fault, as a stopped ``execute``), no traceback; the log has the
+    TRACKER fault and the STOP within 0.3 s of the kill and closed cleanly."""
     emulator, pty, port, reg = bench
     script = tmp_path / "s.json"
     script.write_text(json.dumps([{"t0_s": 0, "t1_s": 600, "velocity_mm_s": [0, 0, 0.5]}]))
     log = tmp_path / "teleop.mcap"
     cli = _Cli("teleop", "--rig", f"serial:{pty}", "--tracker", f"igtl:127.0.0.1:{port}",
-               "--registration", str(reg), "--input", f"script:{script}", "--log", str(log))
+               "--registration", str(reg), "--truth", f"igtl:127.0.0.1:{port}", "--input",
+               f"script:{script}", "--log", str(log))
     cli.wait_for("t ")
     t_kill = _kill_tracker_server(emulator, log)
     rc = cli.finish()

@@ -497,10 +497,10 @@ class TeleopSession:
                 self.set_target(p)
         try:
             self._step(v)
+            self._status(holding)  # the true tip too (``--truth``: a tracker link as well)
         except RigFault as exc:    # the tracker failed (TrackerFault), the link, a refusal
             self._fault_stop(exc)
             return False
-        self._status(holding)
         if self.bridge is not None and now >= self._next_bridge:
             self._next_bridge = now + self.bridge_period
             self._stream()
