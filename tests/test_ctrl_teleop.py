@@ -147,6 +147,30 @@ def test_a_stalled_tick_integrates_at_most_max_tick(env):
         assert s.tick_dt == s.o.max_tick and s.long_ticks == 1
 
 
+@pytest.mark.parametrize("factor", [1, 5])
+def test_an_ik_target_is_approached_at_the_speed_limits_in_rig_time(env, factor):
+    """A target point (Slicer / ``set_target``): the feed-forward ramps every axis toward the
+    IK's axis targets at ``speed_fraction`` of its speed limit per second of rig time, at the
+    nominal tick and at a 5x slower one (it ramped 5x slower there)."""
+    robot, model, cfg = env
+    rig = _SlowHost(robot, cfg, seed=0, initial_positions=_start(cfg))
+    rig.factor = factor
+    with rig, SimulatedTracker(rig, seed=1) as tr:
+        s = TeleopSession(rig, model, tr, source=ScriptedInput([(0.0, 100.0, (0, 0, 0))]))
+        s.start(settle=0.2)
+        assert s.set_target(s.loop.estimated_tip() + np.array([0.0, 0.0, 1e-3]))
+        ctl = s.loop.controller
+        cap = ctl.o.speed_fraction * ctl.vmax                  # (n_axes,) per s
+        gap, ff0, t0 = np.abs(s.a_goal - s._ff), s._ff.copy(), rig.now()
+        for _ in range(int(round(0.3 / (factor * s.dt)))):
+            assert s.tick()
+        span = rig.now() - t0
+    ramping = gap > cap * (span + factor * s.dt)
+    assert ramping.sum() >= 2, gap                    # axes still on their way: at the limit
+    # every tick integrates the rig time since the previous one: exactly cap x span
+    np.testing.assert_allclose(np.abs(s._ff - ff0)[ramping], cap[ramping] * span, rtol=1e-6)
+
+
 def test_clearance_fixture_slows_then_stops(env):
     """A wall 1.5 mm ahead of the tip in +x: the step scale falls inside ``slow_clearance``
     and the tip stops before the margin (clearance never below the stop level)."""
