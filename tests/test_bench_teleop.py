@@ -82,8 +82,8 @@ def _registration(robot, tracker_T_base, path):
 class _SharedGilDevice(SimDevice):
     """The emulated device with its host watchdog kept quiet: here the host and the emulator
     share one interpreter, so a 200 ms starvation of both by a loaded test machine would trip
-    it (seen 2 in 10 runs before the tracker was killed); the watchdog has its own tests and
-    runs in the CLI cases below (the emulator in its own process)."""
+    it (seen 2 in 10 runs before the tracker was killed); the watchdogs have their own tests
+    and run in the CLI cases below (the emulator in its own process)."""
 
     def step(self) -> None:
         if self._last_host is not None:
@@ -125,7 +125,8 @@ def test_killing_the_tracker_server_mid_teleop_holds_within_0_3_s(emulated, robo
 
     path, server, reg = emulated
     log = tmp_path / "teleop.mcap"
-    rig = SerialRig(path, robot, log=log)
+    # the host's frame watchdog relaxed for the same reason as the device's (one interpreter)
+    rig = SerialRig(path, robot, log=log, frame_timeout=1.0)
     tracker = make_tracker(f"igtl:127.0.0.1:{server.port}", rig, registration=reg,
                            robot=robot)
     # built before the rig connects, as the CLI does
