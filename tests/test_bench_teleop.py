@@ -59,6 +59,8 @@ def _check_held_for_the_tracker(log_path, t_kill: float, clock: str = "rig") -> 
     c_stop = back.commands[k_stop[0]]
     t_stop = back.log_times["command"][k_stop[0]] if wall else c_stop["t"]
     assert t_stop - t_kill <= TRACKER_LOSS_HOLD_S, (t_stop, t_kill)
+    print(f"log: TRACKER fault {(t_ev - t_kill) * 1e3:.0f} ms, stop {(t_stop - t_kill) * 1e3:.0f}"
+          f" ms after the kill ({clock} clock)")
     assert not [c for c in back.commands[k_stop[0]:] if c.get("kind") == "setpoint"], \
         "setpoints after the hold"
     if wall:
