@@ -73,3 +73,8 @@ BENCH_VS_IN_PROCESS_M = 0.2e-3
 # closed socket at once and the loop reads the tracker every tick: one tick plus the
 # emulator's next poll, 5 ms; measured 10-40 ms).
 TRACKER_LOSS_HOLD_S = 0.3
+# A registered scenario's targets and structures (one registration, 0.5 mm FLE on the markups
+# and on the pointer) against the original phantom, in the robot base frame: a single draw of
+# an error whose RMS is Fitzpatrick's TRE at that point; 3x the RMS is beyond the 99th
+# percentile of the 3-D error's length (Maxwell-like: 99 % below ~2.0x the RMS).
+REGISTERED_TRE_FACTOR = 3.0

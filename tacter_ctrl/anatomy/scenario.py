@@ -54,7 +54,7 @@ DERIVED_FROM_KEY = "derived_from"
 
 _TOP_KEYS = {"name", "description", "units", "coordinates", "structures", "entry", "targets",
              "robot", "registration", "label_maps", "landmarks_mm", "clearance_region_mm",
-             "generator", "edits", "approach", DERIVED_FROM_KEY}
+             "generator", "edits", "approach", "image_registration", DERIVED_FROM_KEY}
 _STRUCT_KEYS = {"name", "role", "mesh", "label_map", "label", "segment", "margin_mm", "snomed",
                 "color", "space", "description", "units", "registration"}
 _ENTRY_KEYS = {"point_mm", "direction", "roll_reference", "insertion_mm"}
@@ -380,6 +380,7 @@ def scenario_from_dict(doc: dict[str, Any], *, source: Path | None = None,
     if coords not in ("RAS", "LPS"):
         raise ScenarioError(src, "coordinates", f"unknown convention {coords!r}: use RAS or LPS")
     registration = _registration(doc.get("registration"), src)
+    top.mapping("image_registration")       # provenance of a registered scenario (registered.py)
     label_maps = _label_map_specs(top.mapping("label_maps"), src, base_dir, root,
                                   allow_outside)
 

@@ -54,6 +54,14 @@ _IMAGE_ARGS = (
     ("--registration", {"metavar": "REG.json",
                         "help": "existing tracker -> base registration to add the image part "
                                 "to"}),
+    ("--scenario", {"metavar": "SCENARIO",
+                    "help": "the patient's scenario in the images' coordinates (file, folder "
+                            "or shipped name): also write it registered, its entry at the "
+                            "measured robot base (default NAME.registered.yaml beside it; "
+                            "the source is left as it is)"}),
+    ("--scenario-out", {"metavar": "FILE.yaml",
+                        "help": "name of the registered scenario (in the source scenario's "
+                                "folder)"}),
 )
 
 
@@ -160,12 +168,18 @@ def run(args) -> int:
             raise InputError(f"{flag} must be > 0, got {v}")
     if args.rolls < 1 or args.hold_out < 0:
         raise InputError("--rolls must be >= 1 and --hold-out >= 0")
+    if (args.scenario or args.scenario_out) and not args.fiducials:
+        raise InputError("--scenario: needs --fiducials (the image registration places the "
+                         "scenario)")
+    if args.scenario_out and not args.scenario:
+        raise InputError("--scenario-out: give --scenario too")
     if args.rig is None and not (args.fiducials and args.registration):
         raise InputError("give --rig (tracker -> base registration), or --fiducials with "
                          "--registration REG.json (image registration only)")
     reg = None
     if args.registration:
         reg = load_registration(args.registration, robot)
+    scen = _source_scenario(args) if args.scenario else None
     if args.rig is not None:
         from hardware.registration import default_poses
         from hardware.rig_config import rig_config
@@ -217,9 +231,70 @@ def run(args) -> int:
               f"TRE estimate at their centroid {fr.tre_centroid * 1e3:.3f} mm (Fitzpatrick)")
         for lab, e in zip(labels, fr.errors, strict=True):
             print(f"  {lab}: {e * 1e3:.3f} mm")
+        if scen is not None:        # checked (it loads) and written before reg.json
+            _write_scenario(args, scen, fr, reg)
     save_registration(reg, args.out)
     print(f"wrote {args.out}")
     return 0
+
+
+def _source_scenario(args):
+    """The ``--scenario`` to register, loaded (and its output name checked) before any
+    pointer is recorded."""
+    from pathlib import Path
+
+    from tacter_ctrl.anatomy import load_scenario
+    from tacter_ctrl.anatomy.registered import default_output
+    from tacter_ctrl.errors import InputError
+    from tacter_ctrl.workflow import scenario_path
+
+    src = scenario_path(args.scenario)
+    out = Path(args.scenario_out) if args.scenario_out else default_output(src)
+    if out.resolve().parent != src.resolve().parent:
+        raise InputError(f"--scenario-out {out}: write it in the scenario's folder "
+                         f"{src.resolve().parent} (its mesh and label-map paths are relative "
+                         "to it), e.g. --scenario-out "
+                         f"{src.resolve().parent / default_output(src).name}")
+    if out.resolve() == src.resolve():
+        raise InputError(f"--scenario-out {out}: that is the source scenario; give another "
+                         f"name (default {default_output(src).name})")
+    return load_scenario(src)
+
+
+def _write_scenario(args, scen, fr, reg) -> None:
+    """Write the registered scenario (entry = the measured robot base) and say where."""
+    import numpy as np
+
+    from hardware.registration import apply
+    from tacter_ctrl.anatomy.registered import anatomy_from_lps, write_registered_scenario
+
+    base_from_image = reg.base_from_tracker @ fr.tracker_from_image
+    lps_from_anatomy = np.linalg.inv(anatomy_from_lps(scen))
+    tre = {}
+    if scen.targets:
+        pts = apply(lps_from_anatomy, np.array([t.point for t in scen.targets]))
+        tre = {t.name: round(float(e) * 1e3, 4)
+               for t, e in zip(scen.targets, fr.tre_at(pts), strict=True)}
+    img = reg.image
+    prov = {"created": reg.created, "markups": str(args.fiducials),
+            "pointer": (str(args.pointer) if args.pointer else
+                        f"recorded from {args.tracker} ({args.pointer_device})"),
+            "registration_file": str(args.out), "robot": reg.robot,
+            "robot_sha256": reg.robot_sha256, "image_frame": "LPS",
+            "base_from_image_mm": _mm(base_from_image),
+            "fre_mm": img["fre_mm"], "fiducial_errors_mm": img["fiducial_errors_mm"],
+            "fle_estimate_mm": img["fle_estimate_mm"],
+            "tre_centroid_mm": img["tre_centroid_mm"], "tre_targets_mm": tre,
+            "tracker_to_base_fre_mm": round(reg.fre * 1e3, 4),
+            "tracker_to_base_tre_mm": (None if not np.isfinite(reg.tre)
+                                       else round(reg.tre * 1e3, 4))}
+    out, _, block = write_registered_scenario(
+        scen.source, base_from_image, out=args.scenario_out, provenance=prov, scenario=scen)
+    print(f"registered scenario: {out} (entry at the measured robot base, "
+          f"{block['entry_shift_mm']:.2f} mm and {block['entry_tilt_deg']:.2f} deg from the "
+          "planned one)")
+    for name, e in tre.items():
+        print(f"  TRE estimate at {name}: {e:.3f} mm")
 
 
 def _mm(M):

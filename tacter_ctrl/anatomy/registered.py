@@ -1,0 +1,147 @@
+"""A scenario placed on the bench by an image registration: the robot's measured base pose
+becomes the scenario's entry.
+
+A scenario's anatomy frame is that of the images its structures, targets and landmarks come
+from (an imported patient: Slicer's world frame, in the scenario's ``coordinates``
+convention); its ``entry`` is the robot base at insertion 0 and roll 0 in that frame
+(``anatomy point = entry.base_pose(0, 0) @ base point``). Before a registration the entry is
+*planned* (the importer's nostril point and direction). On the bench ``tacter register
+--fiducials`` measures ``base <- image``; the registered scenario keeps every patient
+coordinate as it was (targets as picked in Slicer, structure files and the scenario's
+``registration``) and replaces the entry by the measured base pose. The scenario's
+``registration`` key is *not* the place: it moves structure files only, so targets, entry and
+landmarks (written in anatomy mm) would no longer match the structures.
+
+The new scenario file is written beside the source (same folder, so its relative mesh,
+label-map and robot paths hold; the source is not touched), validated by loading it before it
+is written, atomically, with an ``image_registration`` block recording where it came from
+(markups, registration file, FRE, TRE estimates, date, the planned entry).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from tacter_ctrl.anatomy.errors import ScenarioError
+from tacter_ctrl.anatomy.scenario import Scenario, load_scenario, scenario_from_dict
+from tacter_ctrl.yaml_io import load_yaml_file
+
+#: Top-level key of a registered scenario's provenance.
+PROVENANCE_KEY = "image_registration"
+#: Suffix of the default output name: ``scenario.yaml`` -> ``scenario.registered.yaml``.
+REGISTERED_SUFFIX = ".registered"
+
+_RAS_FROM_LPS = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+def anatomy_from_lps(scenario: Scenario) -> np.ndarray:
+    """(4, 4), m: points in LPS (DICOM's patient frame, what
+    :func:`hardware.registration.read_markups` returns) -> the scenario's anatomy frame, the
+    frame its targets, landmarks and entry are written in (Slicer's world frame for an
+    imported scenario): the convention change to the scenario's ``coordinates``. Fiducials are
+    picked in that frame, like the targets; the scenario's ``registration`` (structure files ->
+    anatomy frame) does not apply to them."""
+    return _RAS_FROM_LPS.copy() if scenario.coordinates == "RAS" else np.eye(4)
+
+
+def default_output(source: str | Path) -> Path:
+    """``<folder>/<name>.registered.yaml`` beside the source scenario file."""
+    source = Path(source)
+    stem = source.name[:-len(source.suffix)] if source.suffix else source.name
+    return source.with_name(f"{stem}{REGISTERED_SUFFIX}{source.suffix or '.yaml'}")
+
+
+def entry_from_base_pose(anatomy_from_base: np.ndarray, insertion_mm) -> dict:
+    """The scenario ``entry`` block (mm) of the base frame ``anatomy_from_base`` ((4, 4), m,
+    rigid): origin, z (insertion direction) and x (roll reference)."""
+    M = np.asarray(anatomy_from_base, float)
+    return {"point_mm": [round(float(x) * 1e3, 6) for x in M[:3, 3]],
+            "direction": [round(float(x), 9) for x in M[:3, 2]],
+            "roll_reference": [round(float(x), 9) for x in M[:3, 0]],
+            "insertion_mm": [float(x) for x in insertion_mm]}
+
+
+def write_registered_scenario(source: str | Path, base_from_image: np.ndarray, *,
+                              out: str | Path | None = None,
+                              provenance: dict | None = None,
+                              scenario: Scenario | None = None
+                              ) -> tuple[Path, Scenario, dict]:
+    """Write the scenario ``source`` with its entry at the measured robot base.
+
+    Parameters
+    ----------
+    source : scenario file (YAML).
+    base_from_image : (4, 4) float, m, rigid: image (LPS) -> robot base at insertion 0 and
+        roll 0 (``tacter register --fiducials``: base <- tracker <- image).
+    out : the new scenario file; default :func:`default_output`. Must be in the source's
+        folder (its data paths are relative to it) and must not be the source.
+    provenance : JSON-ready mapping stored under ``image_registration`` (markups, FRE, TRE,
+        date, ...); the planned entry and the entry's shift from it are added here.
+    scenario : ``source`` already loaded (None: loaded here).
+
+    Returns
+    -------
+    (path written, the loaded registered Scenario, the provenance block written)
+
+    Raises
+    ------
+    ScenarioError
+        A bad source, an output elsewhere or equal to the source, or a registered scenario
+        that does not load (e.g. the measured base lies outside the scene or inside a
+        critical structure: the registration or the mount is wrong). Nothing is written then.
+    """
+    import datetime
+
+    import yaml
+
+    from tacter_ctrl.fileio import atomic_write
+
+    source = Path(source)
+    scen = load_scenario(source) if scenario is None else scenario
+    out = default_output(source) if out is None else Path(out)
+    if out.resolve().parent != source.resolve().parent:
+        raise ScenarioError(str(out), "", f"the registered scenario must be written in the "
+                            f"source scenario's folder {source.resolve().parent} (its mesh, "
+                            "label-map and robot paths are relative to it): give a file name "
+                            "there")
+    if out.resolve() == source.resolve():
+        raise ScenarioError(str(out), "", "would overwrite the source scenario: give another "
+                            f"name (default {default_output(source).name})")
+    M = np.asarray(base_from_image, float)
+    if M.shape != (4, 4) or not np.all(np.isfinite(M)):
+        raise ScenarioError(str(source), PROVENANCE_KEY, "base_from_image: need a finite 4x4 "
+                            "matrix")
+    anatomy_from_base = anatomy_from_lps(scen) @ np.linalg.inv(M)
+    doc = load_yaml_file(source, ScenarioError, what="scenario file")
+    planned = scen.entry
+    raw_entry = doc.get("entry") if isinstance(doc.get("entry"), dict) else {}
+    new_entry = entry_from_base_pose(anatomy_from_base,
+                                     raw_entry.get("insertion_mm", [0.0, 45.0]))
+    cos_tilt = float(np.clip(np.dot(planned.direction, anatomy_from_base[:3, 2]), -1.0, 1.0))
+    block = dict(provenance or {})
+    block.setdefault("created", datetime.datetime.now(datetime.UTC)
+                     .strftime("%Y-%m-%dT%H:%M:%SZ"))
+    block["source_scenario"] = source.name
+    block["planned_entry"] = {"point_mm": [round(float(x) * 1e3, 6) for x in planned.point],
+                              "direction": [round(float(x), 9) for x in planned.direction],
+                              "roll_reference": [round(float(x), 9)
+                                                 for x in planned.roll_reference]}
+    block["entry_shift_mm"] = round(float(np.linalg.norm(anatomy_from_base[:3, 3]
+                                                         - planned.point)) * 1e3, 4)
+    block["entry_tilt_deg"] = round(float(np.degrees(np.arccos(cos_tilt))), 4)
+    doc["entry"] = new_entry
+    doc.pop(PROVENANCE_KEY, None)
+    doc[PROVENANCE_KEY] = block
+    name = str(doc.get("name", scen.name))
+    if not name.endswith(REGISTERED_SUFFIX):
+        doc["name"] = name + REGISTERED_SUFFIX
+    text = ("# Written by 'tacter register --fiducials ... --scenario': the entry is the robot\n"
+            "# base measured by the image registration (image_registration below); every\n"
+            f"# other key as in {source.name}.\n"
+            + yaml.safe_dump(doc, sort_keys=False, width=100))
+    reloaded = yaml.safe_load(text)                   # what the file will say, checked first
+    registered = scenario_from_dict(reloaded, source=out)
+    atomic_write(out, text)
+    return out, registered, block
