@@ -62,8 +62,9 @@ def test_fre_and_tre_match_fitzpatrick_within_20_percent():
     F = np.array([[60, 0, 0], [-55, 10, 5], [0, 70, 10], [5, -65, 0], [10, 5, 80],
                   [-20, -15, 60]], float) * 1e-3
     targets = np.array([[0, 0, 0], [30, 20, 40], [-40, 30, -20], [80, 80, 80]]) * 1e-3
+    targets = np.vstack([targets, F.mean(axis=0)])          # last: the fiducials' centroid
     fle = 0.5e-3
-    fre2, tre2 = [], []
+    fre2, tre2, reported = [], [], []
     for _ in range(400):
         R, t = _random_rigid(rng)
         noisy = F + rng.normal(0, fle / math.sqrt(3), F.shape)
@@ -73,15 +74,21 @@ def test_fre_and_tre_match_fitzpatrick_within_20_percent():
         fre2.append(fr.fre ** 2)
         tre2.append(np.sum((apply(fr.tracker_from_image, targets) - (targets @ R.T + t)) ** 2,
                            axis=1))
+        reported.append((fr.fle_estimate ** 2, fr.tre_centroid ** 2,
+                         fr.tre_at(targets[:1])[0] ** 2))
+        np.testing.assert_allclose(np.sqrt(np.mean(fr.errors ** 2)), fr.fre, rtol=1e-12)
     fle_eff = fle * math.sqrt(2)
     fre_mc = math.sqrt(np.mean(fre2))
     assert abs(fre_mc / expected_fre(fle_eff, len(F)) - 1) < FITZPATRICK_REL
     tre_mc = np.sqrt(np.mean(tre2, axis=0))
     tre_th = fitzpatrick_tre(F, targets, fle_eff)
     np.testing.assert_allclose(tre_mc / tre_th, 1.0, atol=FITZPATRICK_REL)
-    # the estimate a single registration reports (FLE from its FRE) is right on average
-    fr = register_fiducials(F, F + rng.normal(0, fle_eff / math.sqrt(3), F.shape))
-    assert fr.fle_estimate > 0 and len(fr.errors) == len(F)
+    # what each registration reports (FLE from its own FRE, then Fitzpatrick's TRE at the
+    # centroid and at a target) is right on average: RMS over the trials against the measured
+    fle_rep, tre_c_rep, tre_0_rep = np.sqrt(np.mean(reported, axis=0))
+    assert abs(fle_rep / fle_eff - 1) < FITZPATRICK_REL
+    assert abs(tre_c_rep / tre_mc[-1] - 1) < FITZPATRICK_REL
+    assert abs(tre_0_rep / tre_mc[0] - 1) < FITZPATRICK_REL
 
 
 def _markups(path, pts_mm, system):

@@ -223,3 +223,42 @@ def test_registered_scenario_bad_uses_are_one_line_exit_2(bench_case, capsys, tm
     err = capsys.readouterr().err.strip()
     assert "entry point" in err and "outside the scene" in err and "\n" not in err, err
     assert not out.exists() and not (tmp_path / "r.json").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_a_plan_in_the_registered_scenario_matches_the_original(bench_case, capsys, tmp_path,
+                                                                model):
+    """Guards the whole path (grids of the moved structures, IK through the registered entry,
+    planning): plans to the same target in the original phantom and in the registered image
+    scenario both succeed, end at the same tip in the base frame (each within the goal
+    tolerance of its target, the targets within the TRE), and the registered goal's body has
+    the same exact clearances in both scenarios."""
+    from tacter_ctrl.anatomy.clearance import exact_signed_distance
+    from tacter_ctrl.workflow import plan_to
+
+    folder, _, orig, *_ = bench_case
+    _register(bench_case, bench_case[5], tmp_path / "out.json", capsys)
+    reg = load_scenario(folder / "scenario.registered.yaml")
+    p0 = plan_to(orig, "sphenoid_ostium", seed=1)
+    pr = plan_to(reg, "sphenoid_ostium", seed=1)
+    assert p0.success and pr.success, (p0.reason, pr.reason)
+    t_reg = reg.target("sphenoid_ostium").point
+    tre = float(_tre(bench_case, t_reg[None])[0])
+    gap = np.linalg.norm(pr.trajectory.tip_base[-1] - p0.trajectory.tip_base[-1])
+    assert gap < 2 * 0.5e-3 + REGISTERED_TRE_FACTOR * tre, gap
+    tr = pr.trajectory
+    q = dict(zip(tr.q_names, tr.q[-1], strict=True))
+    fk = model.solve(model.actuation(dict(zip(tr.tendon_names, tr.tensions[-1], strict=True)),
+                                     {"inner": q["inner_translation"]},
+                                     base_insertion=q["base_insertion"],
+                                     base_roll=q["base_roll"]), nodes=True)
+    np.testing.assert_allclose(fk.tip_position, tr.tip_base[-1], atol=1e-5)
+    a0 = apply(orig.entry.base_pose(0.0, 0.0), fk.backbone)
+    ar = apply(reg.entry.base_pose(0.0, 0.0), fk.backbone)
+    tol = REGISTERED_TRE_FACTOR * float(np.max(_tre(bench_case, ar)))
+    for s0 in orig.structures:
+        if s0.role in ("wall", "critical", "free_space"):
+            d0, _ = exact_signed_distance(s0, a0)
+            dr, _ = exact_signed_distance(reg.structure(s0.name), ar)
+            assert np.max(np.abs(dr - d0)) < tol, s0.name

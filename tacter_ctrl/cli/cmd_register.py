@@ -1,6 +1,7 @@
 """``tacter register``: tracker -> robot base from the robot's own motion, and image -> tracker
 from 3D Slicer fiducials; one JSON file (``-o reg.json``) that commands read with
-``--registration reg.json``."""
+``--registration reg.json``; with ``--scenario`` also the patient's scenario registered (its
+entry at the measured robot base, :mod:`tacter_ctrl.anatomy.registered`)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,9 @@ def register(subparsers) -> None:
                     "tracked tip, fit the tracker -> base rigid transform against the model's "
                     "tips, report FRE and held-out TRE (mm) and write one JSON file. With "
                     "--fiducials, also register an image (3D Slicer markups, LPS or RAS) to "
-                    "the tracker from the same points touched with a tracked pointer.")
+                    "the tracker from the same points touched with a tracked pointer; with "
+                    "--scenario, write the patient's scenario registered (its entry at the "
+                    "measured robot base).")
     p.add_argument("--robot", help="robot file (default: the shipped TACTER)")
     p.add_argument("--rig", help="'sim' or 'serial:PORT' (omit with --fiducials and "
                                  "--registration to add an image registration only)")
