@@ -34,8 +34,8 @@ from typing import Any
 from hardware.errors import HardwareError
 
 __all__ = ["RIG_FORMS", "TRACKER_FORMS", "RigSpec", "SpecError", "TrackerSpec",
-           "check_specs", "default_tracker_spec", "make_rig", "make_tracker", "parse_rig_spec",
-           "parse_tracker_spec", "TruthTap"]
+           "check_port", "check_specs", "default_tracker_spec", "make_rig", "make_tracker",
+           "parse_rig_spec", "parse_tracker_spec", "preflight", "TruthTap"]
 
 #: accepted rig spec forms, as shown in error messages and --help
 RIG_FORMS = "sim | serial:PORT"
@@ -144,6 +144,53 @@ def check_specs(rig: str | RigSpec, tracker: str | TrackerSpec | None
     if ts.kind == "ndi" and rs.kind == "sim":
         raise SpecError(f"tracker {str(ts)!r} is a real NDI device and cannot see the "
                         "simulated rig's tip: use --tracker sim (or none)")
+    return rs, ts
+
+
+def check_port(rig: str | RigSpec) -> RigSpec:
+    """Refuse a serial rig whose port cannot be opened, without opening it (opening a USB
+    CDC port can reset the board): a device path that does not exist, or one this user may
+    not read and write. URLs (``loop://``, ``socket://``) pass; a busy port shows at connect.
+
+    Raises
+    ------
+    SpecError : a bad spec. SerialPortError : the port (one line, with the fix).
+    """
+    import os
+
+    from hardware.errors import SerialPortError
+
+    rs = parse_rig_spec(rig)
+    if rs.kind != "serial" or "://" in str(rs.port):
+        return rs
+    port = str(rs.port)
+    if not os.path.exists(port):
+        raise SerialPortError(f"{port}: no such serial port. Is the rig plugged in? List ports "
+                              "with: python -m serial.tools.list_ports")
+    if not os.access(port, os.R_OK | os.W_OK):
+        raise SerialPortError(f"{port}: permission denied. Add yourself to the port's group "
+                              "(Linux: sudo usermod -aG dialout $USER, then log in again)")
+    return rs
+
+
+def preflight(rig: str | RigSpec, tracker: str | TrackerSpec | None, *,
+              registration: str | Path | None = None, robot=None
+              ) -> tuple[RigSpec, TrackerSpec]:
+    """Everything about a run's rig, tracker and registration that can be refused before a
+    plan is made or a closed loop is built (seconds to minutes): :func:`check_specs`,
+    :func:`check_port` and the registration file (another robot's with ``robot``, a non-rigid
+    matrix). Nothing connects; a busy port and a silent tracker show at connect.
+
+    Raises
+    ------
+    SpecError, SerialPortError, RegistrationError : one line each.
+    """
+    rs, ts = check_specs(rig, tracker)
+    check_port(rs)
+    if registration is not None and ts.kind != "none":
+        from hardware.registration import load_registration
+
+        load_registration(registration, robot)
     return rs, ts
 
 

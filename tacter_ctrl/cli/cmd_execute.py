@@ -69,16 +69,23 @@ def _plan_robot_scenario(args):
 
 
 def run(args) -> int:
-    from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
+    from hardware.factory import (
+        check_port,
+        check_specs,
+        default_tracker_spec,
+        make_rig,
+        make_tracker,
+    )
     from hardware.rig_config import rig_config
     from tacter_ctrl.control.executor import plan_axis_targets
     from tacter_ctrl.model import TactModel
 
     if args.no_tracker and args.tracker not in (None, "none"):
         raise InputError(f"--no-tracker and --tracker {args.tracker}: choose one")
-    # bad specs fail before the plan is read or anything connects
+    # bad specs and a missing port fail before the plan is read or anything connects
     _, tracker_spec = check_specs(args.rig, "none" if args.no_tracker else
                                   (args.tracker or default_tracker_spec(args.rig)))
+    check_port(args.rig)
     plan, robot, scenario = _plan_robot_scenario(args)
     model = TactModel(robot)
     cfg = rig_config(robot)

@@ -36,10 +36,18 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
                      sim_dt: float = 1e-3) -> int:
     """Plan, execute on a simulated rig (device step ``sim_dt``, s), write the report; shared
     with ``tacter demo``."""
-    from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
+    from hardware.factory import default_tracker_spec, make_rig, make_tracker, preflight
     from tacter_ctrl.cli.cmd_plan import plan_from_args, print_summary
     from tacter_ctrl.workflow.report import write_report
 
+    rig_spec = getattr(args, "rig", "sim") or "sim"
+    tracker_spec = "none" if open_loop else (getattr(args, "tracker", None)
+                                             or default_tracker_spec(rig_spec))
+    registration = getattr(args, "registration", None)
+    # what can be refused is refused before planning (minutes on a patient): the specs, a
+    # missing port, a registration file of another robot or with a non-rigid matrix
+    preflight(rig_spec, tracker_spec, registration=registration,
+              robot=_scenario_robot(args.scenario) if registration else None)
     result, problem = plan_from_args(args, progress=say)
     print_summary(result)
     if not result.success:
@@ -57,7 +65,6 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
 
     cfg = rig_config(robot)
     start, _ = plan_axis_targets(result.plan.trajectory, cfg)
-    rig_spec = getattr(args, "rig", "sim") or "sim"
     where = "the simulated rig" if rig_spec == "sim" else f"rig {rig_spec}"
     say(f"executing on {where} ({result.plan.trajectory.duration:.1f} s of rig time, "
         f"{'open' if open_loop else 'closed'} loop)")
@@ -73,16 +80,13 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
             last[0] = pct
             say(f"executing {f * 100:3.0f} %")
 
-    tracker_spec = "none" if open_loop else (getattr(args, "tracker", None)
-                                             or default_tracker_spec(rig_spec))
-    check_specs(rig_spec, tracker_spec)
     from tacter_ctrl.control.engine import prepare_run, run_prepared
 
     rig = make_rig(rig_spec, robot, cfg, seed=sim_seed, sim={"dt": sim_dt},
                    log=getattr(args, "log", None),
                    initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
     tracker = make_tracker(tracker_spec, rig, seed=sim_seed + 1,
-                           registration=getattr(args, "registration", None), robot=robot,
+                           registration=registration, robot=robot,
                            truth=getattr(args, "truth", None))
     # built before the rig connects: the closed loop's set-up must not run while a serial
     # device's heartbeat watchdog is armed
@@ -111,6 +115,20 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     for k, v in files.items():
         print(f"  {k}: {v}")
     return 0 if ex.completed else 1
+
+
+def _scenario_robot(scenario):
+    """The robot a scenario names (its ``robot:`` file, else the shipped TACTER), read without
+    loading the scenario's meshes (the planner loads them)."""
+    from tacter_ctrl.anatomy import ScenarioError
+    from tacter_ctrl.cli.cmd_plan import scenario_path
+    from tacter_ctrl.robot_file import load_robot
+    from tacter_ctrl.yaml_io import load_yaml_file
+
+    path = scenario_path(scenario)
+    doc = load_yaml_file(path, ScenarioError, what="scenario file")
+    name = doc.get("robot") if isinstance(doc, dict) else None
+    return load_robot((path.parent / str(name)).resolve() if name else None)
 
 
 def run(args) -> int:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import pkgutil
 import sys
@@ -124,15 +125,29 @@ def _caused_by_interrupt(exc: BaseException) -> bool:
 def _progress_to_stderr(command: str) -> None:
     """Print the ``tacter.progress`` logger's INFO records (e.g. the first build of a
     distance grid, which takes tens of seconds) on stderr as ``tacter CMD: message``."""
-    import logging
-
     lg = logging.getLogger("tacter.progress")
-    if not lg.handlers:
-        h = logging.StreamHandler(sys.stderr)
-        h.setFormatter(logging.Formatter(f"tacter {command}: %(message)s"))
+    h = next((h for h in lg.handlers if isinstance(h, _StderrHandler)), None)
+    if h is None and not lg.handlers:          # a handler of the caller's own is left alone
+        h = _StderrHandler()
         lg.addHandler(h)
+    if h is not None:       # this command's name (main() may run several in one process)
+        h.setFormatter(logging.Formatter(f"tacter {command}: %(message)s"))
     lg.setLevel(logging.INFO)
     lg.propagate = False
+
+
+class _StderrHandler(logging.StreamHandler):
+    """A stream handler on whatever ``sys.stderr`` is when a record comes: a handler bound
+    to the stream of the first ``main()`` wrote to a closed file once a caller (a test's
+    capture, an embedding program) had swapped it."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):    # StreamHandler.__init__ sets it; sys.stderr is always used
+        pass
 
 
 class _environ:
