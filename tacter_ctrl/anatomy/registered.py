@@ -140,7 +140,7 @@ def write_registered_scenario(source: str | Path, base_from_image: np.ndarray, *
     text = ("# Written by 'tacter register --fiducials ... --scenario': the entry is the robot\n"
             "# base measured by the image registration (image_registration below); every\n"
             f"# other key as in {source.name}.\n"
-            + yaml.safe_dump(doc, sort_keys=False, width=100))
+            + yaml.safe_dump(doc, sort_keys=False, width=100, default_flow_style=None))
     reloaded = yaml.safe_load(text)                   # what the file will say, checked first
     registered = scenario_from_dict(reloaded, source=out)
     atomic_write(out, text)

@@ -266,6 +266,8 @@ def _source_scenario(args):
 
 def _write_scenario(args, scen, fr, reg) -> None:
     """Write the registered scenario (entry = the measured robot base) and say where."""
+    from pathlib import Path
+
     import numpy as np
 
     from hardware.registration import apply
@@ -279,10 +281,10 @@ def _write_scenario(args, scen, fr, reg) -> None:
         tre = {t.name: round(float(e) * 1e3, 4)
                for t, e in zip(scen.targets, fr.tre_at(pts), strict=True)}
     img = reg.image
-    prov = {"created": reg.created, "markups": str(args.fiducials),
-            "pointer": (str(args.pointer) if args.pointer else
+    prov = {"created": reg.created, "markups": str(Path(args.fiducials).resolve()),
+            "pointer": (str(Path(args.pointer).resolve()) if args.pointer else
                         f"recorded from {args.tracker} ({args.pointer_device})"),
-            "registration_file": str(args.out), "robot": reg.robot,
+            "registration_file": str(Path(args.out).resolve()), "robot": reg.robot,
             "robot_sha256": reg.robot_sha256, "image_frame": "LPS",
             "base_from_image_mm": _mm(base_from_image),
             "fre_mm": img["fre_mm"], "fiducial_errors_mm": img["fiducial_errors_mm"],
