@@ -20,7 +20,8 @@ from tacter_ctrl.errors import TacterError
 
 #: Commands that read scenario files get ``--allow-outside`` (mesh and label-map paths that
 #: leave the scenario's folder; see :func:`tacter_ctrl.anatomy.scenario.load_scenario`).
-SCENARIO_COMMANDS = ("demo", "execute", "feasibility", "plan", "run", "scenario", "teleop")
+SCENARIO_COMMANDS = ("demo", "execute", "feasibility", "plan", "register", "run", "scenario",
+                     "teleop")
 ALLOW_OUTSIDE_HELP = ("accept scenario mesh and label-map paths outside the scenario's folder "
                       "(absolute or ../ paths); refused by default")
 
