@@ -262,3 +262,47 @@ def test_a_plan_in_the_registered_scenario_matches_the_original(bench_case, caps
             d0, _ = exact_signed_distance(s0, a0)
             dr, _ = exact_signed_distance(reg.structure(s0.name), ar)
             assert np.max(np.abs(dr - d0)) < tol, s0.name
+
+
+def test_a_run_warns_when_the_scenario_is_not_registered_with_its_registration_file(
+        bench_case, capsys, tmp_path, model):
+    """The registration file registered an image: a scenario not registered with it (the
+    planned entry, or another registration) is warned about; the one written with it is not.
+    Through ``tacter execute`` (a tiny open-loop plan on the scenario) and the helper."""
+    from tacter_ctrl.anatomy.registered import registration_mismatch
+    from tacter_ctrl.plans import Plan, PlanStats, save_plan
+    from tacter_ctrl.plans.build import trajectory_from_strokes
+    from tacter_ctrl.plans.identity import robot_sha256, scenario_sha256
+
+    folder, scen_file, *_ = bench_case
+    out = tmp_path / "reg_img.json"
+    _register(bench_case, bench_case[5], out, capsys, "--scenario-out",
+              str(folder / "warn.yaml"))
+    image = json.loads(out.read_text())["image"]
+    assert registration_mismatch(folder / "warn.yaml", image, out) is None
+    assert registration_mismatch(folder / "warn.yaml", None, out) is None
+    note = registration_mismatch(scen_file, image, out)
+    assert "is not registered" in note and "scenario.registered.yaml" in note
+    moved = np.array(image["base_from_image_mm"])
+    moved[0, 3] += 0.5                                  # the patient moved 0.5 mm
+    other = dict(image, base_from_image_mm=moved.tolist())
+    assert "another image registration" in registration_mismatch(folder / "warn.yaml", other,
+                                                                 out)
+
+    def tiny_plan(scenario_file, path):
+        strokes = np.zeros((3, model.n_t))
+        strokes[:, 0] = [0.0, 5e-6, 1e-5]
+        tr = trajectory_from_strokes(model, [0.0, 0.2, 0.4], strokes, np.zeros(3))
+        save_plan(Plan(scenario=str(scenario_file), target_name="point",
+                       target_point=tr.tip[-1], robot_file=str(model.robot.source),
+                       planner="test", seed=0, success=True, stats=PlanStats(),
+                       trajectory=tr, robot_sha256=robot_sha256(model.robot.source),
+                       scenario_sha256=scenario_sha256(load_scenario(scenario_file))), path)
+        return path
+
+    for scenario_file, warned in ((scen_file, True), (folder / "warn.yaml", False)):
+        plan = tiny_plan(scenario_file, tmp_path / "plan.json")
+        code = main(["execute", str(plan), "--open-loop", "--registration", str(out)])
+        err = capsys.readouterr().err
+        assert code == 0, err
+        assert ("warning:" in err and "is not registered" in err) == warned, err

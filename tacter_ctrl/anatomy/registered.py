@@ -145,3 +145,45 @@ def write_registered_scenario(source: str | Path, base_from_image: np.ndarray, *
     registered = scenario_from_dict(reloaded, source=out)
     atomic_write(out, text)
     return out, registered, block
+
+
+#: A scenario and a registration file's image block agree when their base <- image differ by
+#: less than this, m and rad (rounding in the files is ~1e-9; any real re-registration moves
+#: the result by tenths of a millimetre).
+SAME_REGISTRATION = (1e-5, 1e-5)
+
+
+def registration_mismatch(scenario_file: str | Path, image: dict | None,
+                          registration_file: str | Path) -> str | None:
+    """What is wrong between a scenario and the image block of the registration file a run
+    uses, for a warning, or None: the file registered an image but the scenario is not
+    registered (its entry is the planned one), or the scenario was registered with another
+    image registration. A scenario registered while the file has no image block is fine
+    (the tracker was re-registered alone).
+
+    scenario_file : the scenario YAML. image : the registration file's ``image`` block
+    (:class:`hardware.registration.Registration.image`, mm) or None.
+    """
+    if not image or "base_from_image_mm" not in image:
+        return None
+    doc = load_yaml_file(Path(scenario_file), ScenarioError, what="scenario file")
+    prov = doc.get(PROVENANCE_KEY) if isinstance(doc, dict) else None
+    if not isinstance(prov, dict) or "base_from_image_mm" not in prov:
+        return (f"{registration_file} registers an image, but scenario {scenario_file} is not "
+                "registered: its entry is the planned one, not the measured robot base; plan "
+                f"on the scenario 'tacter register --scenario' writes "
+                f"({default_output(scenario_file).name})")
+    try:
+        A = np.asarray(prov["base_from_image_mm"], float)
+        B = np.asarray(image["base_from_image_mm"], float)
+        shift = float(np.linalg.norm(A[:3, 3] - B[:3, 3])) * 1e-3
+        c = (np.trace(A[:3, :3].T @ B[:3, :3]) - 1.0) / 2.0
+        turn = float(np.arccos(np.clip(c, -1.0, 1.0)))
+    except (TypeError, ValueError, IndexError):
+        return (f"scenario {scenario_file}: {PROVENANCE_KEY}.base_from_image_mm is not a 4x4 "
+                "matrix; re-run tacter register --scenario")
+    if shift > SAME_REGISTRATION[0] or turn > SAME_REGISTRATION[1]:
+        return (f"scenario {scenario_file} was registered with another image registration "
+                f"than {registration_file} (base <- image differs by {shift * 1e3:.2f} mm, "
+                f"{np.degrees(turn):.2f} deg): re-run tacter register --scenario")
+    return None

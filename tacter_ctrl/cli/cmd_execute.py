@@ -87,6 +87,10 @@ def run(args) -> int:
                                   (args.tracker or default_tracker_spec(args.rig)))
     check_port(args.rig)
     plan, robot, scenario = _plan_robot_scenario(args)
+    if args.registration and tracker_spec.kind != "none" and scenario is not None:
+        from tacter_ctrl.cli.cmd_run import warn_registration_mismatch
+
+        warn_registration_mismatch(scenario.source, args.registration)
     model = TactModel(robot)
     cfg = rig_config(robot)
     start, _ = plan_axis_targets(plan.trajectory, cfg)

@@ -48,6 +48,8 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     # missing port, a registration file of another robot or with a non-rigid matrix
     preflight(rig_spec, tracker_spec, registration=registration,
               robot=_scenario_robot(args.scenario) if registration else None)
+    if registration and tracker_spec != "none":
+        warn_registration_mismatch(args.scenario, registration)
     result, problem = plan_from_args(args, progress=say)
     print_summary(result)
     if not result.success:
@@ -115,6 +117,21 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     for k, v in files.items():
         print(f"  {k}: {v}")
     return 0 if ex.completed else 1
+
+
+def warn_registration_mismatch(scenario, registration) -> None:
+    """A warning on stderr when the registration file registered an image the scenario is not
+    registered with (:func:`tacter_ctrl.anatomy.registered.registration_mismatch`)."""
+    from hardware.registration import load_registration
+    from tacter_ctrl.anatomy.registered import registration_mismatch
+    from tacter_ctrl.cli.cmd_plan import scenario_path
+
+    if not scenario:
+        return
+    path = scenario_path(scenario)
+    note = registration_mismatch(path, load_registration(registration).image, registration)
+    if note:
+        print(f"warning: {note}", file=sys.stderr)
 
 
 def _scenario_robot(scenario):
