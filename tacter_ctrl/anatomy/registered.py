@@ -53,6 +53,24 @@ def default_output(source: str | Path) -> Path:
     return source.with_name(f"{stem}{REGISTERED_SUFFIX}{source.suffix or '.yaml'}")
 
 
+def registered_output(source: str | Path, out: str | Path | None = None) -> Path:
+    """The registered scenario's file: ``out`` (default :func:`default_output`), refused
+    (ScenarioError, one line) outside the source's folder, whose relative mesh, label-map and
+    robot paths it shares, or equal to the source, which is never overwritten."""
+    source = Path(source)
+    out = default_output(source) if out is None else Path(out)
+    folder = source.resolve().parent
+    if out.resolve().parent != folder:
+        eg = folder / default_output(source).name
+        raise ScenarioError(str(out), "", f"the registered scenario must be written in the "
+                            f"source scenario's folder {folder} (its mesh, label-map and robot "
+                            f"paths are relative to it), e.g. {eg}")
+    if out.resolve() == source.resolve():
+        raise ScenarioError(str(out), "", "that is the source scenario, never overwritten: "
+                            f"give another name (default {default_output(source).name})")
+    return out
+
+
 def entry_from_base_pose(anatomy_from_base: np.ndarray, insertion_mm) -> dict:
     """The scenario ``entry`` block (mm) of the base frame ``anatomy_from_base`` ((4, 4), m,
     rigid): origin, z (insertion direction) and x (roll reference)."""
@@ -99,16 +117,8 @@ def write_registered_scenario(source: str | Path, base_from_image: np.ndarray, *
     from tacter_ctrl.fileio import atomic_write
 
     source = Path(source)
+    out = registered_output(source, out)
     scen = load_scenario(source) if scenario is None else scenario
-    out = default_output(source) if out is None else Path(out)
-    if out.resolve().parent != source.resolve().parent:
-        raise ScenarioError(str(out), "", f"the registered scenario must be written in the "
-                            f"source scenario's folder {source.resolve().parent} (its mesh, "
-                            "label-map and robot paths are relative to it): give a file name "
-                            "there")
-    if out.resolve() == source.resolve():
-        raise ScenarioError(str(out), "", "would overwrite the source scenario: give another "
-                            f"name (default {default_output(source).name})")
     M = np.asarray(base_from_image, float)
     if M.shape != (4, 4) or not np.all(np.isfinite(M)):
         raise ScenarioError(str(source), PROVENANCE_KEY, "base_from_image: need a finite 4x4 "

@@ -244,23 +244,12 @@ def run(args) -> int:
 def _source_scenario(args):
     """The ``--scenario`` to register, loaded (and its output name checked) before any
     pointer is recorded."""
-    from pathlib import Path
-
     from tacter_ctrl.anatomy import load_scenario
-    from tacter_ctrl.anatomy.registered import default_output
-    from tacter_ctrl.errors import InputError
+    from tacter_ctrl.anatomy.registered import registered_output
     from tacter_ctrl.workflow import scenario_path
 
     src = scenario_path(args.scenario)
-    out = Path(args.scenario_out) if args.scenario_out else default_output(src)
-    if out.resolve().parent != src.resolve().parent:
-        raise InputError(f"--scenario-out {out}: write it in the scenario's folder "
-                         f"{src.resolve().parent} (its mesh and label-map paths are relative "
-                         "to it), e.g. --scenario-out "
-                         f"{src.resolve().parent / default_output(src).name}")
-    if out.resolve() == src.resolve():
-        raise InputError(f"--scenario-out {out}: that is the source scenario; give another "
-                         f"name (default {default_output(src).name})")
+    registered_output(src, args.scenario_out)
     return load_scenario(src)
 
 
