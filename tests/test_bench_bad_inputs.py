@@ -10,6 +10,7 @@ The fakes are the real things' peers, not mocks: the device emulator the bench u
 TCP server that accepts and sends nothing, ``SerialRig`` holding the port for "busy"."""
 
 import json
+import os
 import socket
 import sys
 import threading
@@ -47,8 +48,6 @@ def device(robot, rig_cfg):
     finally:
         stop.set()
         th.join(timeout=5)
-        import os
-
         os.close(master)
         os.close(slave)
 
@@ -220,3 +219,16 @@ def test_a_bad_registration_file(cmd, which, words, device, files, tmp_path, cap
                            capsys, planned=False)
     assert words in err and which in err, err
     _assert_holding(dev, emu, before, contacted=False)
+
+
+def test_check_port_refuses_a_missing_device_path_without_opening_anything(tmp_path):
+    from hardware.errors import SerialPortError
+    from hardware.factory import RigSpec, check_port
+
+    assert check_port("sim") == RigSpec("sim")
+    assert check_port("serial:loop://").port == "loop://"          # URLs are not paths
+    fifo = tmp_path / "port"
+    os.mkfifo(fifo)                  # opening a FIFO for reading would block: never opened
+    assert check_port(f"serial:{fifo}").port == str(fifo)
+    with pytest.raises(SerialPortError, match="no such serial port"):
+        check_port(f"serial:{tmp_path / 'ttyACM9'}")
