@@ -140,12 +140,12 @@ def _one_line_exit_2(argv, capsys, *, planned=None):
     return err[0]
 
 
-def _snapshot(dev, emu):
-    """Device position and the time it last heard a host, once the link is quiet (the last
-    bytes of an earlier session, its STOP, may still be in the pty)."""
+def _snapshot(dev, emu, quiet: bool = False):
+    """Device position and the time it last heard a host; with ``quiet``, once the link is
+    quiet (the last bytes of an earlier session, its STOP, may still be in the pty)."""
     t_end = time.monotonic() + 2.0
-    while (emu.last_host_wall is not None and time.monotonic() - emu.last_host_wall < 0.3
-           and time.monotonic() < t_end):
+    while (quiet and emu.last_host_wall is not None
+           and time.monotonic() - emu.last_host_wall < 0.3 and time.monotonic() < t_end):
         time.sleep(0.05)
     return dev.x.copy(), emu.last_host_wall
 
@@ -213,7 +213,7 @@ def test_a_tracker_that_sends_nothing(cmd, device, files, tmp_path, capsys, sile
 def test_a_bad_registration_file(cmd, which, words, device, files, tmp_path, capsys,
                                  silent_tracker):
     path, dev, emu = device
-    before = _snapshot(dev, emu)
+    before = _snapshot(dev, emu, quiet=True)
     err = _one_line_exit_2(_argv(cmd, files, tmp_path, f"serial:{path}",
                                  f"igtl:127.0.0.1:{silent_tracker}", registration=which),
                            capsys, planned=False)
