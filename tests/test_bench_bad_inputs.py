@@ -232,3 +232,16 @@ def test_check_port_refuses_a_missing_device_path_without_opening_anything(tmp_p
     assert check_port(f"serial:{fifo}").port == str(fifo)
     with pytest.raises(SerialPortError, match="no such serial port"):
         check_port(f"serial:{tmp_path / 'ttyACM9'}")
+
+
+def test_a_pointer_tracker_that_sends_nothing(files, tmp_path, capsys, silent_tracker):
+    """``tacter register --fiducials`` recording the pointer from a tracker that sends
+    nothing: one line naming the pointer's TRANSFORM, before any fiducial is asked for."""
+    mk = tmp_path / "f.mrk.json"
+    mk.write_text(json.dumps({"markups": [{"coordinateSystem": "LPS", "controlPoints": [
+        {"position": [1, 2, 3]}, {"position": [40, 2, 3]}, {"position": [1, 50, 3]}]}]}))
+    err = _one_line_exit_2(["register", "--fiducials", str(mk), "--registration",
+                            str(files / "good.json"), "-o", str(tmp_path / "r.json"),
+                            "--tracker", f"igtl:127.0.0.1:{silent_tracker}"], capsys)
+    assert "sent no TRANSFORM 'PointerToTracker'" in err, err
+    assert not (tmp_path / "r.json").exists()
