@@ -207,6 +207,12 @@ def test_registered_scenario_bad_uses_are_one_line_exit_2(bench_case, capsys, tm
         err = capsys.readouterr().err.strip()
         assert words in err and "\n" not in err and "Traceback" not in err, err
         assert not (tmp_path / "r.json").exists() and not (tmp_path / "x.yaml").exists()
+    _register(bench_case, mk, tmp_path / "r0.json", capsys)       # a registered scenario:
+    again = [*base[:-1], str(folder / "scenario.registered.yaml")]   # not registered twice
+    assert main([*again, "--scenario-out", str(folder / "twice.yaml")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "already a registered scenario (of scenario.yaml)" in err and "\n" not in err, err
+    assert not (folder / "twice.yaml").exists() and not (tmp_path / "r.json").exists()
     assert main(["register", "--registration", str(reg), "-o", str(tmp_path / "r.json"),
                  "--scenario", str(scen_file)]) == 2
     err = capsys.readouterr().err.strip()

@@ -56,8 +56,15 @@ def default_output(source: str | Path) -> Path:
 def registered_output(source: str | Path, out: str | Path | None = None) -> Path:
     """The registered scenario's file: ``out`` (default :func:`default_output`), refused
     (ScenarioError, one line) outside the source's folder, whose relative mesh, label-map and
-    robot paths it shares, or equal to the source, which is never overwritten."""
+    robot paths it shares, or equal to the source, which is never overwritten; a source that
+    is itself a registered scenario is refused (register the scenario it came from)."""
     source = Path(source)
+    doc = load_yaml_file(source, ScenarioError, what="scenario file")
+    prov = doc.get(PROVENANCE_KEY) if isinstance(doc, dict) else None
+    if prov is not None:
+        was = prov.get("source_scenario", "?") if isinstance(prov, dict) else "?"
+        raise ScenarioError(str(source), PROVENANCE_KEY, f"already a registered scenario (of "
+                            f"{was}): register that one again, it keeps the planned entry")
     out = default_output(source) if out is None else Path(out)
     folder = source.resolve().parent
     if out.resolve().parent != folder:
