@@ -20,6 +20,7 @@ is written, atomically, with an ``image_registration`` block recording where it 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -78,7 +79,7 @@ def registered_output(source: str | Path, out: str | Path | None = None) -> Path
     return out
 
 
-def entry_from_base_pose(anatomy_from_base: np.ndarray, insertion_mm) -> dict:
+def entry_from_base_pose(anatomy_from_base: np.ndarray, insertion_mm: Sequence[float]) -> dict:
     """The scenario ``entry`` block (mm) of the base frame ``anatomy_from_base`` ((4, 4), m,
     rigid): origin, z (insertion direction) and x (roll reference)."""
     M = np.asarray(anatomy_from_base, float)
