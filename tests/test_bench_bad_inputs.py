@@ -78,6 +78,45 @@ def silent_tracker():
 
 
 @pytest.fixture(scope="module")
+def other_tool():
+    """Port of a PlusServer stand-in on 127.0.0.1 that streams, at 40 Hz to every client,
+    TRANSFORMs of a tool named ``StylusTipToTracker`` (PLUS's naming), not ``TipToTracker``."""
+    import pyigtl
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    srv.settimeout(0.2)
+    stop = threading.Event()
+
+    def stream(conn):
+        M = np.eye(4)
+        M[:3, 3] = [10.0, -20.0, 30.0]
+        with conn:
+            while not stop.is_set():
+                try:
+                    conn.sendall(pyigtl.TransformMessage(
+                        M, timestamp=time.time(), device_name="StylusTipToTracker").pack())
+                except OSError:
+                    return
+                time.sleep(0.025)
+
+    def accept():
+        while not stop.is_set():
+            try:
+                conn = srv.accept()[0]
+            except OSError:
+                continue
+            threading.Thread(target=stream, args=(conn,), daemon=True).start()
+    th = threading.Thread(target=accept, daemon=True)
+    th.start()
+    yield srv.getsockname()[1]
+    stop.set()
+    th.join(timeout=2)
+    srv.close()
+
+
+@pytest.fixture(scope="module")
 def files(tmp_path_factory, model, robot):
     """A tiny plan (no scenario), a teleop script, registration files (good, another robot's,
     a non-rigid one)."""
@@ -205,6 +244,43 @@ def test_a_tracker_that_sends_nothing(cmd, device, files, tmp_path, capsys, sile
     assert "sent no TRANSFORM" in err and f"127.0.0.1:{silent_tracker}" in err, err
     _assert_holding(dev, emu, before, contacted=True)
     assert dev.state in (DeviceState.HOLD, DeviceState.FAULT), dev.state   # after a session
+
+
+@pytest.mark.parametrize("cmd", _slow_if_plans_first(COMMANDS))
+def test_a_tracker_that_streams_another_tool(cmd, device, files, tmp_path, capsys,
+                                             other_tool):
+    """A PlusServer naming the tool otherwise: one line naming what it does send and the
+    option that fixes it (``--tracker-device``)."""
+    path, dev, emu = device
+    before = _snapshot(dev, emu)
+    argv = _argv(cmd, files, tmp_path, f"serial:{path}", f"igtl:127.0.0.1:{other_tool}")
+    err = _one_line_exit_2(argv, capsys)
+    assert "sent no TRANSFORM 'TipToTracker'" in err and "StylusTipToTracker" in err, err
+    assert "--tracker-device" in err, err
+    _assert_holding(dev, emu, before, contacted=True)
+
+
+# teleop has no --tracker-device yet (cmd_teleop.py: another helper's; reported to the lead)
+@pytest.mark.parametrize("cmd", ("execute", "run", "experiment", "register"))
+def test_the_option_the_message_names_exists(cmd):
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), pytest.raises(SystemExit):
+        main([cmd, "--help"])
+    assert "--tracker-device" in buf.getvalue(), f"{cmd} has no --tracker-device"
+
+
+def test_tracker_device_names_the_tool(files, tmp_path, capsys, other_tool):
+    """``--tracker-device StylusTipToTracker`` reads that tool: the tiny plan runs (open loop
+    on the simulated rig, the tracker's samples logged)."""
+    code = main(["execute", str(files / "plan.json"), "--rig", "sim", "--tracker",
+                 f"igtl:127.0.0.1:{other_tool}", "--tracker-device", "StylusTipToTracker",
+                 "--open-loop", "--json"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert json.loads(out.out)["completed"]
 
 
 @pytest.mark.parametrize("which, words", [("other.json", "robot: made for 'tacter-3tube'"),

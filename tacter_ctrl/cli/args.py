@@ -39,11 +39,33 @@ def units_hint(values_mm, flag: str) -> str | None:
             f"metres, write {flag} {mm}")
 
 
+#: The tip sensor's OpenIGTLink TRANSFORM name when none is given (the rig emulator's).
+DEFAULT_TRACKER_DEVICE = "TipToTracker"
+
+
+def add_tracker_device_arg(parser: argparse.ArgumentParser) -> None:
+    """``--tracker-device NAME``: the tip sensor's TRANSFORM name on an ``igtl:`` tracker
+    (PLUS names it ``<Tool>To<Reference>``, e.g. ``StylusTipToTracker``)."""
+    parser.add_argument("--tracker-device", default=DEFAULT_TRACKER_DEVICE, metavar="NAME",
+                        help="OpenIGTLink TRANSFORM name of the tip sensor with --tracker "
+                             f"igtl:... (default {DEFAULT_TRACKER_DEVICE}; PLUS: "
+                             "<Tool>To<Reference>, e.g. StylusTipToTracker)")
+
+
+def igtl_options(args) -> dict:
+    """The ``igtl=`` keywords of :func:`hardware.factory.make_tracker` from parsed arguments
+    (``--tracker-device``, when the command has it)."""
+    device = getattr(args, "tracker_device", None)
+    return {} if not device else {"device": device}
+
+
 def add_rig_args(parser: argparse.ArgumentParser, *, tracker_note: str = "",
-                 truth: bool = False) -> None:
+                 truth: bool = False, device: bool = False) -> None:
     """The options every command that moves the robot shares: ``--rig``, ``--tracker`` (the
     factory's spec strings, :mod:`hardware.factory`) and ``--registration``; with ``truth``
-    also ``--truth`` (score against the rig emulator's true tip)."""
+    also ``--truth`` (score against the rig emulator's true tip), with ``device``
+    ``--tracker-device`` (:func:`add_tracker_device_arg`; the command passes
+    :func:`igtl_options` to the factory)."""
     parser.add_argument("--rig", default="sim",
                         help="rig: 'sim' (simulated rig with a perturbed true robot, default) "
                              "or 'serial:PORT'")
@@ -53,6 +75,8 @@ def add_rig_args(parser: argparse.ArgumentParser, *, tracker_note: str = "",
     parser.add_argument("--registration", default=None, metavar="REG.json",
                         help="tracker -> robot base registration from 'tacter register' (the "
                              "tracker is then read in the base frame)")
+    if device:
+        add_tracker_device_arg(parser)
     if truth:
         parser.add_argument("--truth", default=None, metavar="igtl:HOST:PORT",
                             help="diagnostics on 'tacter rig-emulator --tracker-port': score "

@@ -7,7 +7,7 @@ import argparse
 import json
 import sys
 
-from tacter_ctrl.cli.args import add_rig_args
+from tacter_ctrl.cli.args import add_rig_args, igtl_options
 from tacter_ctrl.errors import InputError
 
 
@@ -17,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "closed on the EM-tracked tip; report final, mean and max tip error "
                        "against the plan (mm).")
     p.add_argument("plan", help="plan file (JSON, from tacter plan)")
-    add_rig_args(p, truth=True)
+    add_rig_args(p, truth=True, device=True)
     p.add_argument("--closed-loop", dest="closed_loop", action="store_true", default=None,
                    help="close the loop on the EM tracker (default when a tracker is present)")
     p.add_argument("--open-loop", dest="closed_loop", action="store_false",
@@ -110,7 +110,7 @@ def run(args) -> int:
 
     rig = make_rig(args.rig, robot, cfg, seed=args.seed, log=args.log,
                    initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
-    tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1,
+    tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1, igtl=igtl_options(args),
                            registration=args.registration, robot=robot, truth=args.truth)
     # built before the rig connects: the closed loop's set-up must not run while a serial
     # device's heartbeat watchdog is armed

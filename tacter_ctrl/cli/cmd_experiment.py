@@ -18,6 +18,9 @@ def register(subparsers) -> None:
     p.add_argument("--tracker", default=None,
                    help="sim | ndi[:PORT] | igtl:HOST:PORT (default: sim with --rig sim, ndi "
                         "with a serial rig)")
+    from tacter_ctrl.cli.args import add_tracker_device_arg
+
+    add_tracker_device_arg(p)
     p.add_argument("--registration", default=None,
                    help="tracker -> robot base registration from 'tacter register' (REG.json); "
                         "the tracker is read in the base frame (default: identity)")
@@ -94,7 +97,9 @@ def run(args) -> int:
         sim = {"dt": args.sim_dt_ms * 1e-3, "sensor_errors": errs}
     rig = make_rig(rig_spec, robot, seed=args.seed, log=log, sim=sim)
     with rig:
-        tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1)
+        from tacter_ctrl.cli.args import igtl_options
+
+        tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1, igtl=igtl_options(args))
         if tracker is None:
             raise InputError("the protocol records the tracked tip: --tracker none cannot run "
                              "it")

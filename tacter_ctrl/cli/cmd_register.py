@@ -22,8 +22,9 @@ def register(subparsers) -> None:
     p.add_argument("--tracker", default=None,
                    help="'sim' (with --rig sim), 'igtl:HOST:PORT' (PlusServer, rig-emulator) "
                         "or 'ndi[:PORT]'")
-    p.add_argument("--tracker-device", default="TipToTracker",
-                   help="OpenIGTLink TRANSFORM name of the tip sensor (default TipToTracker)")
+    from tacter_ctrl.cli.args import add_tracker_device_arg
+
+    add_tracker_device_arg(p)
     p.add_argument("-o", "--out", required=True, help="registration JSON to write")
     p.add_argument("--rolls", type=int, default=5, help="base-roll stations (default 5)")
     p.add_argument("--roll-span-deg", type=float, default=60.0,

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from tacter_ctrl.cli.args import add_rig_args
+from tacter_ctrl.cli.args import add_rig_args, igtl_options
 from tacter_ctrl.errors import InputError
 
 
@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--target", required=True, help="target NAME or X,Y,Z (mm, anatomy frame)")
     p.add_argument("-o", "--output", default=None, metavar="DIR",
                    help="report folder (default ./tacter_run_<scenario>_<target>)")
-    add_rig_args(p, truth=True)
+    add_rig_args(p, truth=True, device=True)
 
     p.add_argument("--open-loop", action="store_true", help="no tracker, open loop")
     p.add_argument("--log", help="telemetry log of the execution (.mcap): frames, commands, "
@@ -87,7 +87,7 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
     rig = make_rig(rig_spec, robot, cfg, seed=sim_seed, sim={"dt": sim_dt},
                    log=getattr(args, "log", None),
                    initial_positions=dict(zip(cfg.axis_names, start[0], strict=True)))
-    tracker = make_tracker(tracker_spec, rig, seed=sim_seed + 1,
+    tracker = make_tracker(tracker_spec, rig, seed=sim_seed + 1, igtl=igtl_options(args),
                            registration=registration, robot=robot,
                            truth=getattr(args, "truth", None))
     # built before the rig connects: the closed loop's set-up must not run while a serial
