@@ -260,8 +260,7 @@ def test_a_tracker_that_streams_another_tool(cmd, device, files, tmp_path, capsy
     _assert_holding(dev, emu, before, contacted=True)
 
 
-# teleop has no --tracker-device yet (cmd_teleop.py: another helper's; reported to the lead)
-@pytest.mark.parametrize("cmd", ("execute", "run", "experiment", "register"))
+@pytest.mark.parametrize("cmd", COMMANDS)
 def test_the_option_the_message_names_exists(cmd):
     import contextlib
     import io

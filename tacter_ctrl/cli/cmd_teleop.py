@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from tacter_ctrl.cli.args import add_rig_args
+from tacter_ctrl.cli.args import add_rig_args, igtl_options
 from tacter_ctrl.errors import InputError
 
 
@@ -39,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "scenario's anatomy, input timeout -> hold.")
     p.add_argument("--scenario", help="scenario file (YAML; anatomy for the virtual fixture) "
                                       "or a shipped phantom's name (typical, narrow, deviated)")
-    add_rig_args(p, tracker_note="; teleop is closed loop and needs one", truth=True)
+    add_rig_args(p, tracker_note="; teleop is closed loop and needs one", truth=True,
+                 device=True)
     p.add_argument("--input", default="keyboard",
                    help="'keyboard' (terminal UI) or 'script:FILE' (JSON velocity segments)")
     p.add_argument("--frame", default="base", choices=["base", "camera"],
@@ -104,7 +105,7 @@ def status_lines(st, width: int = 100) -> list[str]:
 
 
 def run(args) -> int:
-    from hardware.factory import check_specs, default_tracker_spec, make_rig, make_tracker
+    from hardware.factory import default_tracker_spec, make_rig, make_tracker, preflight
     from hardware.rig_config import rig_config
     from tacter_ctrl.control.teleop import (
         KeyboardInput,
@@ -115,7 +116,10 @@ def run(args) -> int:
     from tacter_ctrl.model import TactModel
     from tacter_ctrl.robot_file import load_robot
 
-    rig_spec, tracker_spec = check_specs(args.rig, args.tracker or default_tracker_spec(args.rig))
+    robot = load_robot(args.robot)
+    # bad specs, a missing port and a bad registration file fail before anything is built
+    rig_spec, tracker_spec = preflight(args.rig, args.tracker or default_tracker_spec(args.rig),
+                                       registration=args.registration, robot=robot)
     keyboard = args.input == "keyboard"
     if (keyboard or args.ui) and not _have_terminal():
         raise InputError(f"{'--input keyboard' if keyboard else '--ui'}: the terminal UI needs a "
@@ -132,7 +136,6 @@ def run(args) -> int:
         from tacter_ctrl.cli.cmd_plan import scenario_path
 
         scenario = load_scenario(scenario_path(args.scenario))
-    robot = load_robot(args.robot)
     model = TactModel(robot)
     cfg = rig_config(robot)
     start = dict.fromkeys(cfg.axis_names, 0.0)
@@ -158,7 +161,7 @@ def run(args) -> int:
     opts = TeleopOptions(input_timeout=args.timeout)
     rig = make_rig(rig_spec, robot, cfg, seed=args.seed, log=args.log,
                    initial_positions=start)
-    tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1,
+    tracker = make_tracker(tracker_spec, rig, seed=args.seed + 1, igtl=igtl_options(args),
                            registration=args.registration, robot=robot, truth=args.truth)
     # built before the rig connects: its set-up must not run while a serial device's
     # heartbeat watchdog is armed (the device held before the first tick)
