@@ -12,6 +12,12 @@ voxels (memo cleared before each run), medians of 5 and their ratio, in this pro
 fresh processes (as ``tacter plan`` starts); then the same scene on an M^3 map (default 160;
 0 skips it, the mesh path takes minutes) through both the voxel path and the old mesh path
 (marching cubes + mesh grid), medians of 3 and their ratio, in this process.
+
+``python benchmarks/bench_anatomy.py --mesh-faces F`` (issue 18's mesh target, "a 450k-face
+airway ready in <= 60 s"): the same convoluted airway as a watertight mesh of about F faces
+(marching cubes of the label map at the resolution that gives them), a mesh scenario: cold
+load + grids (pseudonormal sign on the closed mesh), then cached reloads, median of 5, against
+the cold build in the same process.
 """
 
 from __future__ import annotations
@@ -232,8 +238,74 @@ def label_map_bench(n: int = 500, m: int = 160) -> None:
               f"{mm:.2f} s, ratio {mm / mv:.1f}x")
 
 
+#: Side of the mesh airway's box, mm.
+BOX_MM = 100.0
+
+
+def mesh_airway_bench(faces: int = 450_000) -> None:
+    """A watertight airway mesh of about ``faces`` faces: cold and cached load + grids."""
+    import pathlib
+
+    import trimesh
+    import yaml
+    from skimage.measure import marching_cubes
+
+    # marching cubes of the airway: faces grow as n^2 (about 1.46 n^2 for this airway); a
+    # 100 mm box, about a nasal airway's length (its grids cover that box)
+    def airway(n):
+        lab, aff = convoluted_label_map(n, voxel_mm=BOX_MM / n)
+        v, f, _, _ = marching_cubes(np.pad(lab == 1, 1).astype(np.float32), 0.5)
+        return (v - 1.0) * aff[0, 0] + aff[:3, 3], f
+
+    n = int(round((faces / 1.46) ** 0.5))
+    v, f = airway(n)
+    if abs(len(f) / faces - 1.0) > 0.05:        # one correction: faces grow as n^2
+        v, f = airway(int(round(n * (faces / len(f)) ** 0.5)))
+    mesh = trimesh.Trimesh(v, f[:, ::-1], process=True)
+    if mesh.volume < 0:
+        mesh.invert()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = pathlib.Path(tmp)
+        os.environ["TACTER_CACHE_DIR"] = str(tmp / "tacter-cache")
+        mesh.export(tmp / "airway.ply")
+        half = BOX_MM / 2
+        rad = 0.35 * half
+        doc = {"name": "mesh_airway", "units": "mm",
+               "structures": [{"name": "airway", "role": "free_space", "mesh": "airway.ply"}],
+               "entry": {"point_mm": [rad, 0.0, 0.0], "direction": [0, 0, 1],
+                         "roll_reference": [1, 0, 0]},
+               "targets": [{"name": "goal", "point_mm": [rad, 0.0, 1.0]}]}
+        path = tmp / "scenario.yaml"
+        path.write_text(yaml.safe_dump(doc))
+        cache = tmp / "cache"
+        t = time.perf_counter()
+        sc = load_scenario(path)
+        t_load = time.perf_counter() - t
+        t = time.perf_counter()
+        field = ClearanceField.build(sc, cache=cache)
+        t_build = time.perf_counter() - t
+        print(f"airway mesh {len(mesh.faces)} faces (watertight {mesh.is_watertight}, "
+              f"{half * 2:.0f} mm box): load {t_load:.2f} s, grids {t_build:.2f} s ("
+              + ", ".join(f"{k} {v:.1f} s {field.grids[k].values.size / 1e6:.0f} M nodes"
+                          for k, v in field.build_seconds.items())
+              + f"): ready {t_load + t_build:.1f} s")
+        del sc, field
+        times = []
+        for _ in range(5):
+            t = time.perf_counter()
+            f2 = ClearanceField.build(load_scenario(path), cache=cache)
+            times.append(time.perf_counter() - t)
+            if not all(f2.cache_hits.values()):
+                raise RuntimeError("grid cache missed on a reload")
+        mc = statistics.median(times)
+        print(f"  cached reload (load + grids), this process, median of 5: {mc:.2f} s; cold "
+              f"{t_load + t_build:.1f} s, ratio {(t_load + t_build) / mc:.1f}x")
+
+
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["--label-map"]:
+    if sys.argv[1:2] == ["--mesh-faces"]:
+        mesh_airway_bench(*(int(a) for a in sys.argv[2:]))
+    elif sys.argv[1:2] == ["--label-map"]:
         label_map_bench(*(int(a) for a in sys.argv[2:]))
     else:
         main(*sys.argv[1:])
