@@ -11,7 +11,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["KnowsTrueBody", "KnowsTrueTip"]
+__all__ = ["KnowsHostClock", "KnowsTrueBody", "KnowsTrueTip"]
 
 
 @runtime_checkable
@@ -35,4 +35,15 @@ class KnowsTrueBody(Protocol):
         """Ground-truth backbone at rig time ``t`` (default now): nodes (k, 3) m in the
         rig's base frame (at zero insertion, the base stage applied) and the body radius at
         each node (k,) m. Raises NotImplementedError when the rig's plant has no backbone."""
+        ...
+
+
+@runtime_checkable
+class KnowsHostClock(Protocol):
+    """A rig whose clock runs apart from this host's (a device behind a link, the serial
+    rig) and that estimates the offset between them from every frame it receives: a tracker
+    stamped on the host's clock is put on the rig's with it."""
+
+    def clock_offset(self) -> float:
+        """Rig clock minus this host's ``time.monotonic()`` now, s (NaN before a frame)."""
         ...

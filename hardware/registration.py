@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hardware.capabilities import KnowsHostClock
 from hardware.errors import HardwareError
 from hardware.frames import TrackerFrame
 from hardware.interfaces import Tracker
@@ -488,7 +489,7 @@ class RegisteredTracker(Tracker):
     Positions and rotations are mapped by ``registration.base_from_tracker``. A tracker that
     stamps samples on this host's ``time.monotonic()`` clock (:class:`IGTLTracker`) is put on
     the rig's clock with the offset ``frame.t - frame.host_time`` of the rig's frames (the
-    largest over the last ``clock_window`` frames: the one with the least transport delay);
+    largest over a short window of frames: the one with the least transport delay);
     rigs without host times (simulated) are left alone.
     """
 
@@ -510,9 +511,15 @@ class RegisteredTracker(Tracker):
         self.inner.close()
 
     def clock_offset(self) -> float:
-        """Rig time minus host monotonic time, s (0 without a rig with host times)."""
+        """Rig time minus host monotonic time, s (0 without a rig with host times): the rig's
+        own estimate over every frame when it :class:`~hardware.capabilities.KnowsHostClock`
+        (the serial rig), else the largest over the frames seen at the last reads."""
         if self.rig is None:
             return 0.0
+        if isinstance(self.rig, KnowsHostClock):
+            off = self.rig.clock_offset()
+            if math.isfinite(off):
+                return off
         f = self.rig.read()
         if math.isfinite(f.host_time):
             self._offsets.append(f.t - f.host_time)

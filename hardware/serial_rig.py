@@ -45,6 +45,11 @@ from hardware.protocol import AckStatus, AxisMode, FaultCode, MsgType, Severity,
 from hardware.rig_config import RigConfig, frame_wire_bytes, rig_config
 from hardware.safety import validate_frame_shape
 
+#: Host-clock window of :meth:`SerialRig.clock_offset`, s: 250 frames at 1 kHz, enough for one
+#: with a near-minimal transport delay; short enough that a device clock falling behind by
+#: ~0.1 s per s (the emulator on a loaded machine) is followed within ~25 ms.
+CLOCK_WINDOW_S = 0.25
+
 
 def _cfg_source(robot) -> str:
     return getattr(robot, "source", "<rig>") if robot is not None else "<rig>"
@@ -124,10 +129,16 @@ class SerialRig(Rig):
         self._frame = None
         self._frame_wall = math.nan
         self._acks: dict[int, protocol.Ack] = {}
+        #: (seq, time.monotonic() sent) of setpoints whose ACK is not checked yet
+        self._unacked: collections.deque = collections.deque()
         self._ack_cv = threading.Condition()
         self._timed_out = False
         self.frame_times: collections.deque = collections.deque(maxlen=20000)
         self.frames_received = 0
+        # (host time, device t - host time) of the frames of the last CLOCK_WINDOW_S, kept
+        # decreasing in offset (a sliding-window maximum): see clock_offset()
+        self._clock: collections.deque = collections.deque()
+        self._clock_offset = math.nan
         self.reader_error: BaseException | None = None
         self._failed = threading.Event()     # a thread failed: heartbeats stop for good
         self.fail_time: float | None = None  # time.monotonic() of the failure
@@ -144,6 +155,9 @@ class SerialRig(Rig):
 
     def _open(self) -> None:
         self._ser = open_serial(self.port, self.baudrate, timeout=0.01)
+        self._clock.clear()                 # a new session: a new device clock
+        self._unacked.clear()
+        self._clock_offset = math.nan
         try:
             self._ser.reset_input_buffer()
             self._ser.write(b"\x00")
@@ -297,6 +311,13 @@ class SerialRig(Rig):
         self._frame_wall = now
         self.frames_received += 1
         self.frame_times.append(now)
+        off, clk = frame.t - now, self._clock
+        while clk and clk[-1][1] <= off:
+            clk.pop()
+        clk.append((now, off))
+        while clk[0][0] < now - CLOCK_WINDOW_S:
+            clk.popleft()
+        self._clock_offset = clk[0][1]
         return frame
 
     def _dispatch(self, seq: int, msg) -> None:
@@ -364,13 +385,40 @@ class SerialRig(Rig):
         return self._frame
 
     def _send_setpoint(self, command_id, modes, values, wait: bool = True) -> None:
+        """Send a SETPOINT without blocking on its ACK: the answers to earlier setpoints are
+        checked first (:meth:`_check_acks`), so a refusal raises at the next command (one
+        control tick later). Waiting for each ACK took half of a control tick on a loaded
+        machine (median 18 ms, p95 53 ms of a 45 ms tick through the rig emulator with two
+        CPU burners beside it), and the robot held its last setpoint meanwhile.
+        ``wait`` False: the answer is never checked (the safety layer's own requests)."""
         cpu = self.cfg.axis_counts_per_unit
         vals = tuple(0 if m == AxisMode.KEEP else int(round(float(v) * c))
                      for m, v, c in zip(modes, values, cpu, strict=True))
+        if wait:
+            self._check_acks()
         seq = self._write(protocol.Setpoint(command_id, tuple(int(m) for m in modes), vals))
-        if not wait:
-            return
-        ack = self._wait_ack(seq)
+        if wait:
+            self._unacked.append((seq, time.monotonic()))
+
+    def _check_acks(self) -> None:
+        """The ACKs of setpoints sent earlier, oldest first: raise for a refused one;
+        DeviceTimeout when one is unanswered for more than ``ack_timeout`` s."""
+        while self._unacked:
+            seq, sent = self._unacked[0]
+            with self._ack_cv:
+                ack = self._acks.pop(seq, None)
+            if ack is None:
+                if self._dead is not None:
+                    raise self._dead
+                if time.monotonic() - sent > self.ack_timeout:
+                    self._unacked.clear()
+                    raise DeviceTimeout(f"{self.port}: no ACK within {self.ack_timeout:.1f} s")
+                return
+            self._unacked.popleft()
+            self._raise_for(ack)
+
+    def _raise_for(self, ack: protocol.Ack) -> None:
+        """Raise the error of a refused setpoint's ACK (nothing when accepted)."""
         if ack.status == AckStatus.STALE_SEQ:
             raise ProtocolError(f"{self.port}: device refused the setpoint as replayed or out "
                                 "of order (seq); is another host on the link?")
@@ -389,6 +437,7 @@ class SerialRig(Rig):
     def _send_clear(self) -> None:
         seq = self._write(protocol.Clear(0xFFFF))
         self._wait_ack(seq)
+        self._unacked.clear()           # refusals of setpoints sent before the clear
 
     def clear_faults(self) -> None:
         """Clear latched faults; after a device timeout only once frames flow again."""
@@ -406,6 +455,19 @@ class SerialRig(Rig):
 
     def wait(self, seconds: float) -> None:
         time.sleep(seconds)
+
+    def clock_offset(self) -> float:
+        """Device clock minus this host's ``time.monotonic()``, s (NaN before a frame).
+
+        The largest ``frame.t - receipt time`` over the frames received in the last
+        :data:`CLOCK_WINDOW_S` s: the frame with the least transport delay. The window is
+        short because the device clock can fall behind the host's: the rig emulator drops the
+        time it could not catch up on a loaded machine (3 s over a 30 s run with two CPU
+        burners beside it on 2 cores). A maximum over the last 200 tracker reads (4-10 s at
+        the 20-50 ticks/s of such a machine) put tracker samples up to 1.4 s after the rig's
+        newest frame, and the closed loop dropped 90 % of them.
+        """
+        return self._clock_offset
 
     def frame_rate(self, window: float = 1.0) -> float:
         """Frames per second received over the last ``window`` seconds (host clock)."""
