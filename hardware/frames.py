@@ -147,7 +147,8 @@ class TrackerFrame:
     """One tracker sample. A missing sample is a frame with ``valid=False`` (explicit gap).
 
     t : float, s — when the sample was measured (tracker clock, latency removed if known).
-    frame_number : int — the tracker's own counter (consecutive; a gap frame keeps its number).
+    frame_number : int — the tracker's own counter (consecutive; a gap frame keeps its number,
+        and a sample that arrives late comes after the gap frame of its number).
     position : (3,) float, m — sensor position in the tracker frame (NaN if not valid).
     rotation : (3, 3) float — sensor orientation (NaN if not valid or a 5-DoF sensor's roll).
     quality : float — the tracker's error indicator (RMS, m for the simulator; NDI's own

@@ -14,6 +14,8 @@ translation in mm; this tracker is the client::
   becomes ``received - latency`` and :attr:`clock` says ``"receipt"`` (logged once).
 * **Gaps.** Samples are numbered from the header time at the nominal ``rate_hz``; a jump of
   k > 1 becomes k - 1 explicit gap frames (as the NDI adapter does with NDI's frame number).
+  A sample that arrives after its number was reported as a gap (a stale tool, below, on a
+  host late to read) still comes out, after the gap, with its own time.
   A TRANSFORM whose status metadata (PLUS: ``TransformStatus``) is not ``OK``, or whose
   matrix is not finite or not a rotation, is a gap frame. A tool that stays silent longer than
   ``stale_after`` gets gap frames up to now at each read (the estimator sees the sensor
@@ -154,6 +156,8 @@ class IGTLTracker(Tracker):
         self._fault = None
         self._k0_time = None         # header time of sample number 0 (host monotonic)
         self._last_k = -1            # highest frame number handed out (sample or gap)
+        self._last_sample_k = -1     # highest frame number handed out as a sample
+        self.late_samples = 0        # samples that came after their gap was reported
         self._last_sample_wall = math.nan
         self._lag: float | None = None   # running mean of receipt - sample time, s
         self._wall_minus_mono = time.time() - time.monotonic()
@@ -236,12 +240,18 @@ class IGTLTracker(Tracker):
             if self._k0_time is None:
                 self._k0_time = t
             k = int(round((t - self._k0_time) / period))
+            if k <= self._last_sample_k:
+                continue                     # repeated
             if k <= self._last_k:
-                continue                     # repeated or already reported as a gap
+                # reported as a gap while it was still on its way (this host was late to
+                # read: a loaded machine); the sample is real, so it still goes out (it
+                # used to be dropped: with 100 ms ticks, a sixth of the samples)
+                self.late_samples += 1
             for j in range(self._last_k + 1, k):
                 if self._last_k >= 0:
                     out.append(self._gap(j, self._k0_time + j * period, recv))
-            self._last_k = k
+            self._last_k = max(self._last_k, k)
+            self._last_sample_k = k
             self._last_sample_wall = recv
             self._lag = recv - t if self._lag is None else 0.9 * self._lag + 0.1 * (recv - t)
             out.append(self._frame(k, t, recv, msg))

@@ -18,7 +18,16 @@ from estimators.kalman import make_estimator
 from tacter_ctrl.control.controller import ControllerOptions, TipController
 from tacter_ctrl.model.rig_space import TipKinematics
 
-__all__ = ["AnatomyClearance", "ClosedLoop", "clearance_function"]
+__all__ = ["AnatomyClearance", "ClosedLoop", "MAX_AHEAD_S", "MAX_STEP_S", "clearance_function"]
+
+#: Longest a tracker sample may be stamped after the rig's newest frame and still wait for a
+#: later tick, s. Samples are normally older (the EM tracker's 25-ms-class latency); newer
+#: ones mean the rig's frames reached this host late (a loaded machine). Far beyond, the two
+#: clocks disagree and the sample's time cannot be trusted.
+MAX_AHEAD_S = 0.25
+#: Longest rig time one tracking tick may stand for, s (a stalled loop does not make up more
+#: than this in one correction).
+MAX_STEP_S = 0.1
 
 
 class AnatomyClearance:
@@ -120,6 +129,11 @@ class ClosedLoop:
         self.dt = 1.0 / control_rate
         self.gaps = 0
         self.max_em_age = 0.0
+        #: tracker samples stamped after the rig's newest frame, used at a later tick
+        self._pending: list = []
+        self.deferred = 0
+        self.too_early = 0
+        self._t_step: float | None = None
         self._cmd = None
 
     def _measured(self, tensions) -> np.ndarray:
@@ -136,21 +150,42 @@ class ClosedLoop:
         self.estimator.reset(f.t, f.positions)
         self.estimator.update_tensions(f.t, f.tensions)
         self.controller.reset()
+        self._t_step = None
         self._cmd = np.asarray(a0, dtype=float)
         self.estimator.set_command(self._cmd)
         if self.tracker is not None:
             self.tracker.read()
+        self._pending = []
+
+    def _tracker_samples(self, t_rig: float) -> list:
+        """New tracker samples up to rig time ``t_rig`` s, with those held from earlier
+        ticks; a valid sample stamped after it waits for a later tick (at most
+        :data:`MAX_AHEAD_S`, beyond that it is dropped and counted)."""
+        held, self._pending = self._pending, []
+        out = []
+        for new, frames in ((False, held), (True, self.tracker.read())):
+            for fr in frames:
+                if not fr.valid or fr.t <= t_rig + 1e-9:
+                    out.append(fr)
+                elif fr.t - t_rig <= MAX_AHEAD_S:
+                    self.deferred += new
+                    self._pending.append(fr)
+                else:
+                    self.too_early += 1
+        return out
 
     def sense(self) -> None:
-        """Feed the newest rig frame and every new tracker sample to the estimator."""
+        """Feed the newest rig frame and every tracker sample up to its time to the
+        estimator (a sample stamped after the frame waits for a later tick: it used to be
+        dropped, which on a loaded machine was most of them)."""
         est = self.estimator
         f = self.rig.read()
         if self.tracker is not None:
-            for fr in self.tracker.read():
-                if fr.valid and fr.t <= f.t + 1e-9:
+            for fr in self._tracker_samples(f.t):
+                if fr.valid:
                     est.predict(max(est.t, fr.t), self._cmd) if fr.t > est.t else None
                     est.update_tip(fr.t, fr.position, getattr(fr, "quality", None))
-                elif not fr.valid:
+                else:
                     self.gaps += 1
                     est.mark_tip_missing(max(est.t, fr.t))
         est.update_encoders(f.t, f.positions)
@@ -160,9 +195,18 @@ class ClosedLoop:
         self.max_em_age = max(self.max_em_age, s)
 
     def step(self, a_ff, p_ref, t_ref=None) -> np.ndarray:
-        """Tracking tick: sense, then the command (n_axes,) for feed-forward and reference."""
+        """Tracking tick: sense, then the command (n_axes,) for feed-forward and reference.
+
+        The controller is given the rig time since the previous tick (at least the nominal
+        tick, at most :data:`MAX_STEP_S`): a loop that runs late on a loaded machine (20-50
+        ticks/s against 200) corrects as far per tick as the nominal ticks it stands for
+        would have, instead of a fraction of that (speed cap and gain per nominal tick)."""
         self.sense()
-        st = self.controller.track(a_ff, p_ref, self.estimator.bias, self.dt)
+        t = float(self.estimator.t)
+        dt = self.dt if self._t_step is None else min(max(t - self._t_step, self.dt),
+                                                       MAX_STEP_S)
+        self._t_step = t
+        st = self.controller.track(a_ff, p_ref, self.estimator.bias, dt, nominal_dt=self.dt)
         self._cmd = st.command
         self.estimator.set_command(self._cmd)
         return st.command
@@ -190,6 +234,10 @@ class ClosedLoop:
         e = self.estimator
         out = [f"EM samples used {e.accepted}, gated out {e.rejected}, gaps {self.gaps}; "
                f"longest EM silence {self.max_em_age * 1e3:.0f} ms"]
+        if self.deferred or self.too_early:
+            out.append(f"EM samples stamped after the rig's newest frame: {self.deferred} "
+                       f"used at a later tick, {self.too_early} dropped (more than "
+                       f"{MAX_AHEAD_S * 1e3:.0f} ms ahead: rig and tracker clocks apart)")
         if not math.isfinite(self.max_em_age):
             out.append("no EM sample was ever accepted")
         return out
