@@ -65,3 +65,19 @@ def test_true_and_measured_bodies_agree_and_match_closest_points(typical, model,
 def test_no_recorded_bodies_is_a_clear_error(typical, model):
     with pytest.raises(ValueError, match="recorded no bodies"):
         executed_clearance(SimpleNamespace(bodies=None), typical.scenario, typical, model)
+
+
+def test_a_slack_tendon_read_slightly_negative_is_slack(typical, model, robot):
+    """A measured state's sensor reads a little below zero around a slack tendon (-0.008 N
+    on the emulator's bench, which stopped `tacter run` writing its report): the body is the
+    one with that tendon at zero tension, not an error."""
+    st = _states(robot, (10e-3,))[0]
+    names = list(robot.tendon_names)
+    neg = dict(st, tensions={names[0]: 0.04, names[1]: -0.008, names[2]: 0.12})
+    zero = dict(st, tensions={names[0]: 0.04, names[1]: 0.0, names[2]: 0.12})
+    one = {"t": np.array([0.0]), "samples": [0]}
+    _, _, a = executed_bodies(SimpleNamespace(bodies={**one, "records": [("state", neg)]}),
+                              model, typical.scenario.entry)
+    _, _, b = executed_bodies(SimpleNamespace(bodies={**one, "records": [("state", zero)]}),
+                              model, typical.scenario.entry)
+    np.testing.assert_array_equal(a[0][0], b[0][0])

@@ -92,7 +92,10 @@ def executed_bodies(execution, model, entry) -> tuple[str, np.ndarray, list]:
         else:
             st = data[0]
             ins, roll = st["base"]
-            act = model.actuation(tensions=st["tensions"] or None,
+            # sensor noise around a slack tendon reads slightly negative (-0.008 N on the
+            # emulator's bench); tendons cannot push
+            ten = {k: max(0.0, float(v)) for k, v in st["tensions"].items()}
+            act = model.actuation(tensions=ten or None,
                                   translations=st["translations"],
                                   base_insertion=ins, base_roll=roll)
             res = model.solve(act, nodes=True)
