@@ -135,6 +135,22 @@ class RunSetup:
     lead: float
     faults: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    #: s, the measured control tick (running mean, rig time) and the last tick's run time
+    tick: float | None = None
+    _t_last: float | None = None
+
+    def ahead(self, t: float) -> float:
+        """How far ahead of run time ``t`` s the setpoint sent now aims, s: ``lead`` plus
+        half the measured control tick (running mean over ~5 ticks). A setpoint is held for a
+        whole tick, so aiming half a tick further puts the plan in the middle of the hold:
+        on a loaded machine (50-230 ms ticks through the serial rig) the robot otherwise fell
+        behind by up to speed x tick, 0.4-0.7 mm of insertion. Call once per tick."""
+        if self.tick is None:
+            self.tick = self.dtc
+        if self._t_last is not None and t > self._t_last:
+            self.tick += 0.2 * ((t - self._t_last) - self.tick)
+        self._t_last = t
+        return self.lead + 0.5 * self.tick
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -237,7 +253,7 @@ class OpenLoopPolicy:
             self.s.tracker.read()                 # drop the samples of the approach
 
     def command(self, t: float) -> np.ndarray:
-        ff = interp_rows(self.t_run, self.s.targets, t + self.s.lead)
+        ff = interp_rows(self.t_run, self.s.targets, t + self.s.ahead(t))
         if self.s.tracker is not None:
             for fr in self.s.tracker.read():
                 if fr.valid:
@@ -327,15 +343,16 @@ class ClosedLoopPolicy:
 
     def command(self, t: float) -> np.ndarray:
         s, sched, loop = self.s, self.sched, self.loop
-        ff = interp_rows(self.t_run, s.targets, t + s.lead)
+        ahead = s.ahead(t)
+        ff = interp_rows(self.t_run, s.targets, t + ahead)
         if sched is not None:
             if s.opts.replan_running and sched.due(t):
                 # running: the bias follows the configuration; no smoothing
                 self.b_f = smooth_bias(self.b_f, loop.estimator.bias, sched, tau=0.0)
                 sched.plan(t, self.b_f, float(loop.command[self.ir]),
                            z_now=sched.axial_of(interp_rows(self.t_run, s.targets, t)))
-            ff[self.ir] = sched.roll_at(t + max(s.lead, s.opts.roll_lead))
-        return loop.step(ff, interp_rows(self.t_run, s.planned, t + s.lead))
+            ff[self.ir] = sched.roll_at(t + max(ahead, s.opts.roll_lead))
+        return loop.step(ff, interp_rows(self.t_run, s.planned, t + ahead))
 
     def measured_tip(self) -> np.ndarray:
         return np.full(3, np.nan) if self._tap is None else self._tap.last
