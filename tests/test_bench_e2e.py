@@ -406,6 +406,55 @@ def test_register_plan_execute_on_a_phantom_through_the_bench(long_bench, tmp_pa
     assert abs(rep["mean_error_mm"] * 1e-3 - sim.mean_error) <= BENCH_VS_IN_PROCESS_M
 
 
+#: A target 5 mm beyond the straight robot's start tip along the typical phantom's entry
+#: (anatomy frame, mm): a 1.9 s plan (57 samples, straight insertion with a small outer bend),
+#: planned in ~3 s, so the whole CLI run fits the default run.
+NEAR_TARGET_MM = "4.47,-30.6,18.0"
+
+
+@pytest.mark.integration
+def test_run_on_a_phantom_over_the_bench_matches_in_process(bench, tmp_path, robot, model,
+                                                            rig_cfg):
+    """``tacter run --rig serial:PTY --tracker igtl:... --registration --truth igtl:...`` in
+    the shipped typical phantom: plans, closes the loop through the wire protocol and the
+    network, and writes its report, whose errors (against the emulator's noise-free true tip,
+    through the registration) are within the acceptance bounds; the same plan in process
+    (registered alike) is within 0.2 mm. The registration is the emulator's hidden transform
+    (its truth file): ``tacter register`` recovering it is the test above."""
+    from tolerances_hw import (
+        BENCH_CLOSED_LOOP_MAX_M,
+        BENCH_CLOSED_LOOP_MEAN_M,
+        BENCH_VS_IN_PROCESS_M,
+    )
+
+    from tacter_ctrl.plans.files import load_plan
+
+    pty, port, truth = bench
+    out = tmp_path / "report"
+    t0 = time.monotonic()
+    r = _tacter("run", "--scenario", "typical", "--target", NEAR_TARGET_MM, "--rig",
+                f"serial:{pty}", "--tracker", f"igtl:127.0.0.1:{port}", "--registration",
+                str(_mounted_registration(truth, robot, tmp_path / "reg.json")), "--truth",
+                f"igtl:127.0.0.1:{port}", "-o", str(out), timeout=120)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    t1 = time.monotonic()
+    rep = json.loads((out / "report.json").read_text())
+    ex = rep["execution"]
+    assert ex["completed"] and ex["closed_loop"] and ex["truth"] == "true tip", ex
+    assert not ex["faults"], ex
+    assert ex["mean_error_mm"] * 1e-3 <= BENCH_CLOSED_LOOP_MEAN_M, ex
+    assert ex["max_error_mm"] * 1e-3 <= BENCH_CLOSED_LOOP_MAX_M, ex
+    assert rep["plan"]["success"] and (out / "report.html").is_file()
+    sim = _in_process_registered(load_plan(out / "plan.json"), robot, model, rig_cfg)
+    print(f"tacter run over the bench {t1 - t0:.1f} s: mean {ex['mean_error_mm']:.3f} max "
+          f"{ex['max_error_mm']:.3f} mm ({ex['ticks_per_wall_s']} ticks/s); in process "
+          f"{time.monotonic() - t1:.1f} s: mean {sim.mean_error * 1e3:.3f} max "
+          f"{sim.max_error * 1e3:.3f} mm")
+    assert sim.completed and sim.closed_loop, sim.summary()
+    assert abs(ex["mean_error_mm"] * 1e-3 - sim.mean_error) <= BENCH_VS_IN_PROCESS_M, \
+        (ex["mean_error_mm"], sim.mean_error * 1e3)
+
+
 def test_experiment_reads_the_registration_file_of_tacter_register(capsys, tmp_path, robot):
     """``tacter experiment --registration`` reads the same file as execute/run/teleop: a file
     of another robot, a non-rigid matrix and the old raw ``tracker_to_base`` JSON are refused
