@@ -45,10 +45,12 @@ from hardware.protocol import AckStatus, AxisMode, FaultCode, MsgType, Severity,
 from hardware.rig_config import RigConfig, frame_wire_bytes, rig_config
 from hardware.safety import validate_frame_shape
 
-#: Host-clock window of :meth:`SerialRig.clock_offset`, s: 250 frames at 1 kHz, enough for one
-#: with a near-minimal transport delay; short enough that a device clock falling behind by
-#: ~0.1 s per s (the emulator on a loaded machine) is followed within ~25 ms.
-CLOCK_WINDOW_S = 0.25
+#: Host-clock window of :meth:`SerialRig.clock_offset`, s: 100 frames at 1 kHz (several of the
+#: bursts a loaded host reads them in), so one with a near-minimal transport delay; short,
+#: because the estimate lags a device clock falling behind by its rate times the window: the
+#: emulator on a loaded machine falls ~0.1 s per s behind (10 ms of lag), 0.45 s per s in
+#: the test that starves it on purpose (45 ms).
+CLOCK_WINDOW_S = 0.1
 
 
 def _cfg_source(robot) -> str:

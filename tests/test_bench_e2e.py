@@ -240,6 +240,62 @@ def test_emulator_that_falls_behind_keeps_its_clock_and_tracker(robot, rig_cfg):
         os.close(slave)
 
 
+def test_tracker_stays_on_the_rig_clock_while_the_device_falls_behind(robot, rig_cfg):
+    """The emulator on a loaded machine drops the time it cannot catch up (its device clock
+    falls behind the wall clock; here a 1 ms step takes 1.2 ms or more of sleep, so ~0.45 s
+    a second): the serial rig's clock offset follows it, so the tracker's samples, put on the
+    rig's clock, stay near or before the rig's newest frame. The maximum over the last 200
+    tracker reads it replaced lagged the fall and put samples ever further after the newest
+    frame (the closed loop dropped them)."""
+    from hardware.emulator import DeviceEmulator, TrackerServer, open_pty
+    from hardware.igtl_tracker import IGTLTracker
+    from hardware.plants import StiffnessPlant
+    from hardware.registration import RegisteredTracker
+    from hardware.serial_rig import SerialRig
+    from hardware.sim_device import SimDevice
+
+    dev = SimDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None)
+    step = dev.step
+
+    def slow_step():
+        time.sleep(0.0012)
+        step()
+    dev.step = slow_step
+    master, slave, path = open_pty()
+    server = TrackerServer(dev, 0)
+    emu = DeviceEmulator(dev, master, tracker=server, max_catch_up=5)
+    stop = threading.Event()
+    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
+    th_start = time.monotonic()
+    th.start()
+    try:
+        with SerialRig(path, robot) as rig, RegisteredTracker(
+                IGTLTracker("127.0.0.1", server.port, connect_timeout=5.0), np.eye(4),
+                rig=rig) as tr:
+            ahead, err, n, t_end = [], [], 0, time.monotonic() + 2.0
+            while time.monotonic() < t_end:
+                time.sleep(0.02)
+                frames = [f for f in tr.read() if f.valid]
+                t_rig = rig.read().t
+                ahead += [f.t - t_rig for f in frames]
+                n += len(frames)
+                # the rig's estimate against the device clock now (same process)
+                err.append(rig.clock_offset() - (dev.t - time.monotonic()))
+            behind = time.monotonic() - th_start - dev.t
+            assert n > 10 and behind > 0.5, (n, behind)        # it did fall behind
+            # the estimate lags the fall by its rate (~0.45 s/s here) times the 0.1 s window
+            assert np.median(np.abs(err)) < 0.1, np.percentile(np.abs(err), [50, 100])
+            # sampled 25 ms before they are sent, the samples land before the newest frame
+            # but for the frames' transport and that lag (the old maximum: ~behind, 1 s)
+            assert max(ahead) < 0.15, max(ahead)
+    finally:
+        stop.set()
+        th.join(5)
+        server.close()
+        os.close(master)
+        os.close(slave)
+
+
 def _mounted_registration(truth_file, robot, path):
     """The registration ``tacter register`` recovers (tracker -> the base as mounted), taken
     from the emulator's truth file: for runs that test the run, not the fit."""

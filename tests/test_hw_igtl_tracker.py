@@ -165,3 +165,28 @@ def test_untrusted_header_clock_falls_back_to_receipt_time(server):
         f = _collect(tr, 1)[0]
         assert f.valid and abs(f.received - 0.01 - f.t) < 1e-9
         assert abs(f.t - time.monotonic()) < 1.0
+
+
+def test_a_sample_that_arrives_after_its_gap_still_comes_out(server):
+    """A host late to read (a loaded machine) reports a silent tool's samples as gaps; when
+    the samples then arrive they come out after their gap frames, with their own times (they
+    were dropped as 'already reported': a sixth of the samples at 100 ms control ticks)."""
+    srv, port = server
+    t0 = time.time()
+    _send(srv, 0, t0)
+    with IGTLTracker("127.0.0.1", port, rate_hz=RATE, stale_after=0.05) as tr:
+        time.sleep(0.15)
+        first = tr.read()                        # sample 0, then gaps up to now
+        assert first[0].valid and len(first) >= 4 and not any(f.valid for f in first[1:])
+        for k in (1, 2, 3):                      # the samples of frames 1-3 arrive late
+            _send(srv, k, t0)
+        late = [f for f in _collect(tr, 20, timeout=0.5) if f.valid]
+        assert [f.frame_number for f in late] == [1, 2, 3]
+        offset = time.time() - time.monotonic()
+        for f in late:
+            np.testing.assert_allclose(f.position, _pose(f.frame_number)[:3, 3] * 1e-3,
+                                       atol=1e-6)
+            assert abs(f.t + offset - (t0 + f.frame_number / RATE)) < 5e-3
+        assert tr.late_samples == 3
+        _send(srv, 2, t0)                        # a repeat is still dropped
+        assert not [f for f in _collect(tr, 1, timeout=0.2) if f.valid]
