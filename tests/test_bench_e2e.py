@@ -501,6 +501,8 @@ def test_run_on_a_phantom_over_the_bench_matches_in_process(bench, tmp_path, rob
     assert ex["mean_error_mm"] * 1e-3 <= BENCH_CLOSED_LOOP_MEAN_M, ex
     assert ex["max_error_mm"] * 1e-3 <= BENCH_CLOSED_LOOP_MAX_M, ex
     assert rep["plan"]["success"] and (out / "report.html").is_file()
+    # after the bench run, not beside it: on 2 cores a second CPU-bound process starves the
+    # emulators of this and the neighbouring bench tests (no FRAME for 200 ms: they stop)
     sim = _in_process_registered(load_plan(out / "plan.json"), robot, model, rig_cfg)
     print(f"tacter run over the bench {t1 - t0:.1f} s: mean {ex['mean_error_mm']:.3f} max "
           f"{ex['max_error_mm']:.3f} mm ({ex['ticks_per_wall_s']} ticks/s); in process "
