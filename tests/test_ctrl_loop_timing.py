@@ -1,6 +1,5 @@
 """The closed loop on a late clock (a loaded machine): tracker samples stamped after the rig's
-newest frame wait for a later tick, the controller's gain and speed cap follow the rig time a
-tick stands for, and setpoints aim half the measured tick further ahead."""
+newest frame wait for a later tick, and setpoints aim half the measured tick further ahead."""
 
 from __future__ import annotations
 
@@ -38,27 +37,6 @@ def test_samples_after_the_newest_frame_wait_for_a_later_tick():
     assert [f.t for f in got] == [1.02]
     got = loop._tracker_samples(1.10)
     assert [f.t for f in got] == [1.06] and loop.deferred == 2 and not loop._pending
-
-
-def test_a_late_tick_corrects_as_far_as_the_nominal_ticks_it_stands_for(model, rig_cfg):
-    from tacter_ctrl.control.controller import ControllerOptions, TipController
-    from tacter_ctrl.model.rig_space import TipKinematics
-
-    kin = TipKinematics.from_rig_config(model, rig_cfg)
-    a = np.array([0.5e-3, 0.2e-3, 0.0, 10e-3, 5e-3, 0.0])
-    p_ref = kin.evaluate(a).p + np.array([0.2e-3, -0.1e-3, 0.1e-3])
-    dt, k = 0.005, 4
-    g = ControllerOptions().gain
-    late = TipController(kin, rig_cfg).track(a, p_ref, np.zeros(3), k * dt, nominal_dt=dt)
-    same = TipController(kin, rig_cfg, ControllerOptions(gain=1 - (1 - g) ** k)).track(
-        a, p_ref, np.zeros(3), k * dt)
-    np.testing.assert_allclose(late.command, same.command, rtol=0, atol=1e-15)
-    once = TipController(kin, rig_cfg).track(a, p_ref, np.zeros(3), dt, nominal_dt=dt)
-    d_late, d_once = late.command - a, once.command - a
-    assert np.linalg.norm(d_late) > 2.0 * np.linalg.norm(d_once)   # 0.68 vs 0.25 of it
-    # at the nominal tick nothing changes
-    plain = TipController(kin, rig_cfg).track(a, p_ref, np.zeros(3), dt)
-    np.testing.assert_array_equal(once.command, plain.command)
 
 
 def test_setpoints_aim_half_the_measured_tick_further():

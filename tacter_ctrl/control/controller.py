@@ -221,25 +221,16 @@ class TipController:
                          max(o.slow_clearance - o.stop_clearance, 1e-9)))
         return a_old + s * (a_new - a_old), s, c_new
 
-    def track(self, a_ff, p_ref, bias, dt: float, nominal_dt: float | None = None
-              ) -> ControlStep:
+    def track(self, a_ff, p_ref, bias, dt: float) -> ControlStep:
         """One tracking step: command (n_axes,) for feed-forward ``a_ff`` and tip reference
-        ``p_ref`` (3,) m (base frame), with the estimator's bias (3,) m; ``dt`` s since the
-        last step (the speed limits' time).
-
-        ``nominal_dt`` s: the tick ``gain`` is meant for. A longer step (a loop late on a
-        loaded machine) removes ``1 - (1 - gain)^(dt / nominal_dt)`` of the error, what
-        that many nominal ticks would have; without it ``gain`` applies per step."""
+        ``p_ref`` (3,) m (base frame), with the estimator's bias (3,) m; ``dt`` s."""
         a_ff = np.asarray(a_ff, dtype=float)
         a_old = np.clip(a_ff + self.delta, self.lo, self.hi)
         ev = self.kin.evaluate(a_old, pull=True)
         e = np.asarray(p_ref) - (ev.p + np.asarray(bias))
         step, sig = self._dls(ev.J, e, self._slack(ev))
         sing = self._singular_scale(sig)
-        gain = self.o.gain
-        if nominal_dt is not None and dt > nominal_dt > 0:
-            gain = 1.0 - (1.0 - gain) ** (dt / nominal_dt)
-        delta = self.delta + gain * step
+        delta = self.delta + self.o.gain * step
         delta = np.clip(delta, -self.max_delta, self.max_delta)
         a_new = np.clip(a_ff + delta, self.lo, self.hi)
         a_lim, s1, why = self._limits(a_old, a_new, dt)

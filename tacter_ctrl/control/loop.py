@@ -18,16 +18,13 @@ from estimators.kalman import make_estimator
 from tacter_ctrl.control.controller import ControllerOptions, TipController
 from tacter_ctrl.model.rig_space import TipKinematics
 
-__all__ = ["AnatomyClearance", "ClosedLoop", "MAX_AHEAD_S", "MAX_STEP_S", "clearance_function"]
+__all__ = ["AnatomyClearance", "ClosedLoop", "MAX_AHEAD_S", "clearance_function"]
 
 #: Longest a tracker sample may be stamped after the rig's newest frame and still wait for a
 #: later tick, s. Samples are normally older (the EM tracker's 25-ms-class latency); newer
 #: ones mean the rig's frames reached this host late (a loaded machine). Far beyond, the two
 #: clocks disagree and the sample's time cannot be trusted.
 MAX_AHEAD_S = 0.25
-#: Longest rig time one tracking tick may stand for, s (a stalled loop does not make up more
-#: than this in one correction).
-MAX_STEP_S = 0.1
 
 
 class AnatomyClearance:
@@ -133,7 +130,6 @@ class ClosedLoop:
         self._pending: list = []
         self.deferred = 0
         self.too_early = 0
-        self._t_step: float | None = None
         self._cmd = None
 
     def _measured(self, tensions) -> np.ndarray:
@@ -150,7 +146,6 @@ class ClosedLoop:
         self.estimator.reset(f.t, f.positions)
         self.estimator.update_tensions(f.t, f.tensions)
         self.controller.reset()
-        self._t_step = None
         self._cmd = np.asarray(a0, dtype=float)
         self.estimator.set_command(self._cmd)
         if self.tracker is not None:
@@ -197,16 +192,14 @@ class ClosedLoop:
     def step(self, a_ff, p_ref, t_ref=None) -> np.ndarray:
         """Tracking tick: sense, then the command (n_axes,) for feed-forward and reference.
 
-        The controller is given the rig time since the previous tick (at least the nominal
-        tick, at most :data:`MAX_STEP_S`): a loop that runs late on a loaded machine (20-50
-        ticks/s against 200) corrects as far per tick as the nominal ticks it stands for
-        would have, instead of a fraction of that (speed cap and gain per nominal tick)."""
+        The controller's gain and speed cap stay per nominal tick on a late loop: giving it
+        the measured tick (gain compounded over the nominal ticks it stands for) changed
+        nothing measurable under load (max 0.77 vs 0.78 mm on the typical phantom's 22.8 s
+        plan with two CPU burners) and made OS-IN-L's max 0.14-0.18 mm against 0.13 mm on
+        a quieter machine; the error under load came from the setpoint hold (see
+        ``RunSetup.ahead`` in the run engine) and lost tracker samples."""
         self.sense()
-        t = float(self.estimator.t)
-        dt = self.dt if self._t_step is None else min(max(t - self._t_step, self.dt),
-                                                       MAX_STEP_S)
-        self._t_step = t
-        st = self.controller.track(a_ff, p_ref, self.estimator.bias, dt, nominal_dt=self.dt)
+        st = self.controller.track(a_ff, p_ref, self.estimator.bias, self.dt)
         self._cmd = st.command
         self.estimator.set_command(self._cmd)
         return st.command
