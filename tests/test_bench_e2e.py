@@ -497,6 +497,9 @@ def test_run_on_a_phantom_over_the_bench_matches_in_process(bench, tmp_path, rob
     rep = json.loads((out / "report.json").read_text())
     ex = rep["execution"]
     assert ex["completed"] and ex["closed_loop"] and ex["truth"] == "true tip", ex
+    assert any(n.startswith("truth: the rig emulator's noise-free TrueTipToTracker from "
+                            f"igtl:127.0.0.1:{port}, through the registration ")
+               for n in ex["notes"]), ex["notes"]
     assert not ex["faults"], ex
     assert ex["mean_error_mm"] * 1e-3 <= BENCH_CLOSED_LOOP_MEAN_M, ex
     assert ex["max_error_mm"] * 1e-3 <= BENCH_CLOSED_LOOP_MAX_M, ex

@@ -126,6 +126,11 @@ def run(args) -> int:
                 tracker.close()
     if sys.stderr.isatty():
         print(file=sys.stderr)
+    from tacter_ctrl.cli.cmd_run import truth_note
+
+    note = truth_note(res, args.truth, args.registration)
+    if note:
+        res.notes.append(note)
     rep = res.summary()
     if args.json:
         print(json.dumps(rep, indent=2))

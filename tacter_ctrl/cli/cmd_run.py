@@ -102,6 +102,9 @@ def plan_and_execute(args, out_dir: Path, say, open_loop: bool, sim_seed: int = 
         finally:
             if tracker is not None:
                 tracker.close()
+    note = truth_note(ex, getattr(args, "truth", None), getattr(args, "registration", None))
+    if note:
+        ex.notes.append(note)
     rep = ex.summary()
     print(f"execution ({'closed' if ex.closed_loop else 'open'} loop): tip error final "
           f"{ex.final_error * 1e3:.3f} mm, mean {ex.mean_error * 1e3:.3f} mm, max "
@@ -146,6 +149,18 @@ def _scenario_robot(scenario):
     doc = load_yaml_file(path, ScenarioError, what="scenario file")
     name = doc.get("robot") if isinstance(doc, dict) else None
     return load_robot((path.parent / str(name)).resolve() if name else None)
+
+
+def truth_note(ex, truth: str | None, registration) -> str | None:
+    """The note that says what a run scored with ``--truth`` was scored against (it goes
+    into the report's and ``--json``'s ``notes``), or None without ``--truth``."""
+    if not truth or ex.truth != "true tip":
+        return None
+    from hardware.emulator import TRUTH_NOW_DEVICE
+
+    via = f", through the registration {registration}" if registration else ""
+    return (f"truth: the rig emulator's noise-free {TRUTH_NOW_DEVICE} from {truth}{via} "
+            "(true errors, the registration's error included)")
 
 
 def run(args) -> int:
