@@ -24,6 +24,14 @@ from tolerances_suite import SLOWEST_DEFAULT_TEST_S
 # the environment before any product module is imported (fixtures import them lazily)
 os.environ.setdefault("MPLBACKEND", "Agg")
 os.environ.setdefault("TACTER_CODEGEN", "0")
+# as the CLI (tacter_ctrl/cli/main.py): no transparent-huge-page madvise on numpy's large
+# arrays (synchronous compaction on first touch; the grid warm-up 18 -> 14 s wall); workers
+# inherit it, and this process may have imported numpy already (a plugin): switch it off too
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
+if os.environ["NUMPY_MADVISE_HUGEPAGE"] == "0":
+    import numpy as _np
+
+    getattr(_np._core.multiarray, "_set_madvise_hugepage", lambda _on: None)(False)
 if os.environ.get("TACTER_TEST_CACHE"):
     os.environ["TACTER_CACHE_DIR"] = os.environ["TACTER_TEST_CACHE"]
 #: the cache folder this process made for the run (removed at its end; xdist workers inherit

@@ -16,6 +16,13 @@ import pkgutil
 import sys
 from contextlib import ExitStack
 
+# numpy madvises transparent huge pages for its large arrays; where the kernel's THP defrag is
+# "madvise", every first touch of one then compacts memory synchronously (measured on the
+# 2-core reference machine: the first fill of a 130 MB array 1.5 s against 0.08 s without;
+# the shipped phantoms' distance grids 32.6 -> 24.6 s of build). numpy reads this at import,
+# which comes after these lines (process pools inherit it); a user's own setting wins.
+os.environ.setdefault("NUMPY_MADVISE_HUGEPAGE", "0")
+
 from tacter_ctrl.errors import TacterError
 
 #: Commands that read scenario files get ``--allow-outside`` (mesh and label-map paths that
