@@ -58,3 +58,27 @@ def test_slack_tendon_gets_zero_tension(model):
     ten, fk = model.solve_strokes(np.array([0.0, 1e-3, 0.2e-3]), act)
     assert ten[1] > 0 and ten[2] > 0
     assert fk.tendon_strokes[1:] == pytest.approx([1e-3, 0.2e-3], abs=1e-12)
+
+
+def test_tension_lcp_meets_its_complementarity_conditions():
+    """``solve_tension_lcp`` on random SPD compliances (1-5 tendons, taut and slack mixes):
+    lambda >= 0, w = a + C lambda >= 0 and lambda . w = 0, to rounding (the all-taut fast
+    path and the subset search alike)."""
+    from tacter_ctrl.model.lcp import solve_tension_lcp
+
+    rng = np.random.default_rng(7)
+    taut = slack = 0
+    for _ in range(2000):
+        n = int(rng.integers(1, 6))
+        A = rng.normal(size=(n, n)) * 1e-3
+        C = A @ A.T + np.eye(n) * 1e-5
+        a = rng.normal(size=n) * 1e-3
+        lam = solve_tension_lcp(C, a)
+        assert lam is not None
+        w = a + C @ lam
+        tol = 1e-9 * max(1.0, float(np.max(np.abs(a))))
+        assert np.all(lam >= 0.0) and np.all(w >= -tol)
+        assert np.all(np.minimum(lam * np.linalg.norm(C, 2), np.abs(w)) <= 1e-9)
+        taut += bool(np.all(lam > 0))
+        slack += bool(np.any(lam == 0))
+    assert taut > 50 and slack > 50        # both paths exercised

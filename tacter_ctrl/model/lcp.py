@@ -16,8 +16,18 @@ def solve_tension_lcp(C: np.ndarray, a: np.ndarray, eps: float = 1e-12) -> np.nd
     Returns (n,) N, or None when no active set is consistent.
     """
     n = len(a)
-    scale = max(1.0, float(np.max(np.abs(a)))) if n else 1.0
-    for size in range(n, -1, -1):
+    if n == 0:
+        return np.zeros(0)
+    scale = max(1.0, float(np.max(np.abs(a))))
+    # the all-taut set first, without the subset bookkeeping (the common case in a run: one
+    # solve; its w is zero, so only lambda >= 0 is checked)
+    try:
+        lam = np.linalg.solve(C, -a)
+        if np.all(lam >= -eps):
+            return np.maximum(lam, 0.0)
+    except np.linalg.LinAlgError:
+        pass
+    for size in range(n - 1, -1, -1):
         for active in itertools.combinations(range(n), size):
             lam = np.zeros(n)
             idx = list(active)
@@ -26,7 +36,10 @@ def solve_tension_lcp(C: np.ndarray, a: np.ndarray, eps: float = 1e-12) -> np.nd
                     lam[idx] = np.linalg.solve(C[np.ix_(idx, idx)], -a[idx])
                 except np.linalg.LinAlgError:
                     continue
+                if np.any(lam < -eps):
+                    continue
             w = a + C @ lam
-            if np.all(lam >= -eps) and np.all(np.delete(w, idx) >= -eps * scale):
+            w[idx] = np.inf                  # taut: w = 0 by construction, not checked
+            if np.all(w >= -eps * scale):
                 return np.maximum(lam, 0.0)
     return None
