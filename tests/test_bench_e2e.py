@@ -5,17 +5,16 @@ tracker <- robot-base transform; and the bench's bad inputs are one line and exi
 
 import json
 import math
-import os
 import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
 import pytest
-from tolerances_hw import BENCH_START_S, REG_ROTATION_RAD, REG_TRANSLATION_M
+from bench_fixtures import emulator_process, served
+from tolerances_hw import REG_ROTATION_RAD, REG_TRANSLATION_M
 
 from hardware.registration import Registration, robot_identity, save_registration
 from tacter_ctrl.cli.main import main
@@ -42,27 +41,8 @@ def long_bench(tmp_path):
 
 def _bench(tmp_path, duration, idle_exit):
     truth = tmp_path / "truth.json"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "tacter_ctrl.cli.main", "rig-emulator", "--pty",
-         "--tracker-port", "0", "--seed", "3", "--duration", str(duration), "--idle-exit",
-         str(idle_exit), "--truth-file", str(truth)],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    lines = []
-
-    def read():
-        for _ in range(2):
-            lines.append(proc.stdout.readline().strip())
-    th = threading.Thread(target=read, daemon=True)
-    th.start()
-    th.join(BENCH_START_S)
-    try:
-        assert len(lines) == 2 and lines[0].startswith("PTY ") and \
-            lines[1].startswith("IGTL 127.0.0.1:"), lines
-        yield lines[0].split(" ", 1)[1], int(lines[1].rsplit(":", 1)[1]), truth
-    finally:
-        proc.send_signal(signal.SIGCONT)
-        proc.kill()
-        proc.wait(timeout=10)
+    with emulator_process(truth, duration=duration, idle_exit=idle_exit) as (_, pty, port):
+        yield pty, port, truth
 
 
 @pytest.mark.integration
@@ -201,7 +181,6 @@ def test_emulator_that_falls_behind_keeps_its_clock_and_tracker(robot, rig_cfg):
     """A device loop slower than real time (3 ms a 1 ms step) drops the lost time: the device
     clock stays behind the wall clock (it ran away exponentially before: the skip-ahead moved
     the target the wrong way) and the tracker's header times stay on the wall clock."""
-    from hardware.emulator import DeviceEmulator, TrackerServer, open_pty
     from hardware.igtl_tracker import IGTLTracker
     from hardware.plants import StiffnessPlant
     from hardware.sim_device import SimDevice
@@ -213,14 +192,8 @@ def test_emulator_that_falls_behind_keeps_its_clock_and_tracker(robot, rig_cfg):
         time.sleep(0.003)
         step()
     dev.step = slow_step
-    master, slave, _ = open_pty()
-    server = TrackerServer(dev, 0)
-    emu = DeviceEmulator(dev, master, tracker=server, max_catch_up=5)
-    stop = threading.Event()
-    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
     wall0 = time.monotonic()
-    th.start()
-    try:
+    with served(dev, tracker=True, max_catch_up=5) as (_, server, th):
         with IGTLTracker("127.0.0.1", server.port, connect_timeout=5.0) as tr:
             time.sleep(1.0)
             frames = [f for f in tr.read() if f.valid]
@@ -232,12 +205,6 @@ def test_emulator_that_falls_behind_keeps_its_clock_and_tracker(robot, rig_cfg):
             assert frames[-1].received > time.monotonic() - 0.3     # still streaming
         assert th.is_alive()
         assert dev.t <= time.monotonic() - wall0
-    finally:
-        stop.set()
-        th.join(5)
-        server.close()
-        os.close(master)
-        os.close(slave)
 
 
 def test_tracker_stays_on_the_rig_clock_while_the_device_falls_behind(robot, rig_cfg):
@@ -247,7 +214,6 @@ def test_tracker_stays_on_the_rig_clock_while_the_device_falls_behind(robot, rig
     rig's clock, stay near or before the rig's newest frame. The maximum over the last 200
     tracker reads it replaced lagged the fall and put samples ever further after the newest
     frame (the closed loop dropped them)."""
-    from hardware.emulator import DeviceEmulator, TrackerServer, open_pty
     from hardware.igtl_tracker import IGTLTracker
     from hardware.plants import StiffnessPlant
     from hardware.registration import RegisteredTracker
@@ -261,14 +227,8 @@ def test_tracker_stays_on_the_rig_clock_while_the_device_falls_behind(robot, rig
         time.sleep(0.0012)
         step()
     dev.step = slow_step
-    master, slave, path = open_pty()
-    server = TrackerServer(dev, 0)
-    emu = DeviceEmulator(dev, master, tracker=server, max_catch_up=5)
-    stop = threading.Event()
-    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
     th_start = time.monotonic()
-    th.start()
-    try:
+    with served(dev, tracker=True, max_catch_up=5) as (path, server, _):
         with SerialRig(path, robot) as rig, RegisteredTracker(
                 IGTLTracker("127.0.0.1", server.port, connect_timeout=5.0), np.eye(4),
                 rig=rig) as tr:
@@ -288,12 +248,6 @@ def test_tracker_stays_on_the_rig_clock_while_the_device_falls_behind(robot, rig
             # sampled 25 ms before they are sent, the samples land before the newest frame
             # but for the frames' transport and that lag (the old maximum: ~behind, 1 s)
             assert max(ahead) < 0.15, max(ahead)
-    finally:
-        stop.set()
-        th.join(5)
-        server.close()
-        os.close(master)
-        os.close(slave)
 
 
 def _mounted_registration(truth_file, robot, path):
@@ -386,7 +340,6 @@ def test_truth_tap_gives_the_rig_the_registered_true_tip(robot, rig_cfg, tmp_pat
     TrueTipToTracker mapped by the registration; at rest it is the device's true tip in the
     registered base to float32 precision, the noisy tracker agrees within its noise."""
     from hardware.capabilities import KnowsTrueTip
-    from hardware.emulator import DeviceEmulator, TrackerServer, open_pty
     from hardware.factory import make_tracker
     from hardware.plants import StiffnessPlant
     from hardware.registration import Registration
@@ -394,16 +347,10 @@ def test_truth_tap_gives_the_rig_the_registered_true_tip(robot, rig_cfg, tmp_pat
     from hardware.sim_device import SimDevice
 
     dev = SimDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None)
-    master, slave, path = open_pty()
-    server = TrackerServer(dev, 0)
-    emu = DeviceEmulator(dev, master, tracker=server)
-    stop = threading.Event()
-    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
-    th.start()
-    name, sha = robot_identity(robot)
-    reg = save_registration(Registration(np.linalg.inv(server.T), name, sha, 0.0, 0.0, 0, 0),
-                            tmp_path / "reg.json")
-    try:
+    with served(dev, tracker=True) as (path, server, _):
+        name, sha = robot_identity(robot)
+        reg = save_registration(Registration(np.linalg.inv(server.T), name, sha, 0.0, 0.0, 0,
+                                             0), tmp_path / "reg.json")
         with SerialRig(path, robot) as rig:
             tr = make_tracker(f"igtl:127.0.0.1:{server.port}", rig, registration=reg,
                               robot=robot, truth=f"igtl:127.0.0.1:{server.port}")
@@ -417,12 +364,6 @@ def test_truth_tap_gives_the_rig_the_registered_true_tip(robot, rig_cfg, tmp_pat
                 seen = [f.position for f in tr.read() if f.valid]
                 assert seen and np.linalg.norm(np.mean(seen, axis=0) - p) < 1.5e-3
             assert not isinstance(rig, KnowsTrueTip)
-    finally:
-        stop.set()
-        th.join(5)
-        server.close()
-        os.close(master)
-        os.close(slave)
 
 
 @pytest.mark.slow

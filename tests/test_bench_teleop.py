@@ -22,10 +22,10 @@ import time
 
 import numpy as np
 import pytest
+from bench_fixtures import emulator_process, served
 from tolerances_ctrl import TELEOP_DISPLACEMENT_M
-from tolerances_hw import BENCH_START_S, POSITION_SETTLE_M, TRACKER_LOSS_HOLD_S
+from tolerances_hw import POSITION_SETTLE_M, TRACKER_LOSS_HOLD_S
 
-from hardware.emulator import DeviceEmulator, TrackerServer, open_pty
 from hardware.errors import TrackerFault
 from hardware.protocol import FaultCode
 from hardware.registration import Registration, robot_identity, save_registration
@@ -100,20 +100,8 @@ def emulated(robot, rig_cfg, tmp_path):
     from hardware.plants import StiffnessPlant
 
     dev = _SharedGilDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None)
-    master, slave, path = open_pty()
-    server = TrackerServer(dev, 0)
-    emu = DeviceEmulator(dev, master, tracker=server)
-    stop = threading.Event()
-    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
-    th.start()
-    try:
+    with served(dev, tracker=True) as (path, server, _):
         yield path, server, _registration(robot, server.T, tmp_path / "reg.json")
-    finally:
-        stop.set()
-        th.join(5)
-        server.close()
-        os.close(master)
-        os.close(slave)
 
 
 def test_killing_the_tracker_server_mid_teleop_holds_within_0_3_s(emulated, robot, model,
@@ -179,30 +167,12 @@ def bench(tmp_path):
     """``tacter rig-emulator --pty --tracker-port 0`` in its own process: (process, pty path,
     tracker port, registration file of the hidden transform into the base as mounted)."""
     truth = tmp_path / "truth.json"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "tacter_ctrl.cli.main", "rig-emulator", "--pty",
-         "--tracker-port", "0", "--seed", "3", "--duration", "300", "--idle-exit", "5",
-         "--truth-file", str(truth)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    lines: list[str] = []
-
-    def read():
-        for _ in range(2):
-            lines.append(proc.stdout.readline().strip())
-    th = threading.Thread(target=read, daemon=True)
-    th.start()
-    th.join(BENCH_START_S)
-    try:
-        assert len(lines) == 2 and lines[0].startswith("PTY ") and \
-            lines[1].startswith("IGTL 127.0.0.1:"), lines
+    with emulator_process(truth, duration=300, idle_exit=5, stderr=subprocess.PIPE) as (
+            proc, pty, port):
         M = np.array(json.loads(truth.read_text())["tracker_from_robot_base_mm"], dtype=float)
         M[:3, 3] *= 1e-3
         from tacter_ctrl.robot_file import load_robot
-        yield (proc, lines[0].split(" ", 1)[1], int(lines[1].rsplit(":", 1)[1]),
-               _registration(load_robot(), M, tmp_path / "reg.json"))
-    finally:
-        proc.kill()
-        proc.wait(timeout=10)
+        yield proc, pty, port, _registration(load_robot(), M, tmp_path / "reg.json")
 
 
 class _Cli:
