@@ -197,6 +197,21 @@ def cached_reloads(path, cache, memo, repeats: int = 5) -> None:
               f"{mb:.2f} s, label memo {mm:.2f} s{extra}, ratio {mb / mm:.1f}x")
 
 
+def cold_build(path, cache, what: str) -> float:
+    """Load the scenario and build its grids into the empty ``cache``; print the times and
+    return load + grids, s."""
+    t = time.perf_counter()
+    sc = load_scenario(path)
+    t_load = time.perf_counter() - t
+    t = time.perf_counter()
+    field = ClearanceField.build(sc, cache=cache)
+    t_build = time.perf_counter() - t
+    print(f"{what}: load {t_load:.2f} s, grids {t_build:.2f} s (" + ", ".join(
+        f"{k} {v:.1f} s {field.grids[k].values.size / 1e6:.0f} M nodes"
+        for k, v in field.build_seconds.items()) + f"): ready {t_load + t_build:.1f} s")
+    return t_load + t_build
+
+
 def label_map_bench(n: int = 500, m: int = 160) -> None:
     """Voxel-native distance fields of a label map: cold, cached, and vs the mesh path."""
     import pathlib
@@ -207,17 +222,7 @@ def label_map_bench(n: int = 500, m: int = 160) -> None:
         os.environ["TACTER_CACHE_DIR"] = str(tmp / "tacter-cache")
         path = _label_scenario(tmp, n)
         cache = tmp / "cache"
-        t = time.perf_counter()
-        sc = load_scenario(path)
-        t_load = time.perf_counter() - t
-        t = time.perf_counter()
-        field = ClearanceField.build(sc, cache=cache)
-        t_build = time.perf_counter() - t
-        print(f"label map {n}^3 (0.3 mm voxels, airway + bone): load {t_load:.2f} s, "
-              f"grids {t_build:.2f} s (" + ", ".join(
-                  f"{k} {v:.1f} s {field.grids[k].values.size / 1e6:.0f} M nodes"
-                  for k, v in field.build_seconds.items()) + f"): ready {t_load + t_build:.1f} s")
-        del sc, field
+        cold_build(path, cache, f"label map {n}^3 (0.3 mm voxels, airway + bone)")
         cached_reloads(path, cache, tmp / "tacter-cache" / "labels")
         if m <= 0:
             return
@@ -278,18 +283,8 @@ def mesh_airway_bench(faces: int = 450_000) -> None:
         path = tmp / "scenario.yaml"
         path.write_text(yaml.safe_dump(doc))
         cache = tmp / "cache"
-        t = time.perf_counter()
-        sc = load_scenario(path)
-        t_load = time.perf_counter() - t
-        t = time.perf_counter()
-        field = ClearanceField.build(sc, cache=cache)
-        t_build = time.perf_counter() - t
-        print(f"airway mesh {len(mesh.faces)} faces (watertight {mesh.is_watertight}, "
-              f"{half * 2:.0f} mm box): load {t_load:.2f} s, grids {t_build:.2f} s ("
-              + ", ".join(f"{k} {v:.1f} s {field.grids[k].values.size / 1e6:.0f} M nodes"
-                          for k, v in field.build_seconds.items())
-              + f"): ready {t_load + t_build:.1f} s")
-        del sc, field
+        ready = cold_build(path, cache, f"airway mesh {len(mesh.faces)} faces (watertight "
+                           f"{mesh.is_watertight}, {half * 2:.0f} mm box)")
         times = []
         for _ in range(5):
             t = time.perf_counter()
@@ -299,7 +294,7 @@ def mesh_airway_bench(faces: int = 450_000) -> None:
                 raise RuntimeError("grid cache missed on a reload")
         mc = statistics.median(times)
         print(f"  cached reload (load + grids), this process, median of 5: {mc:.2f} s; cold "
-              f"{t_load + t_build:.1f} s, ratio {(t_load + t_build) / mc:.1f}x")
+              f"{ready:.1f} s, ratio {ready / mc:.1f}x")
 
 
 if __name__ == "__main__":
