@@ -9,19 +9,30 @@ import os
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 from tolerances_hw import BENCH_START_S
 
 
+@dataclass(frozen=True)
+class Served:
+    """A device served from a thread: its pty ``path``, the OpenIGTLink ``server`` (or None),
+    the ``emulator`` (DeviceEmulator) and the serving ``thread``."""
+
+    path: str
+    server: object | None
+    emulator: object
+    thread: threading.Thread
+
+
 @contextlib.contextmanager
-def served(dev, *, tracker: bool = False, **emulator_kw
-           ) -> Iterator[tuple[str, object, threading.Thread]]:
-    """Serve ``dev`` (a SimDevice) on a new pty from a daemon thread: yields (pty path,
-    TrackerServer on 127.0.0.1 or None, the serving thread); ``emulator_kw`` go to
-    DeviceEmulator. Stops the
-    thread and closes the pty (and the server) on exit."""
+def served(dev, *, tracker: bool = False, **emulator_kw) -> Iterator[Served]:
+    """Serve ``dev`` (a SimDevice) on a new pty from a daemon thread, with a TrackerServer on
+    127.0.0.1 when ``tracker``; ``emulator_kw`` go to DeviceEmulator. Stops the thread and
+    closes the pty (and the server) on exit."""
     from hardware.emulator import DeviceEmulator, TrackerServer, open_pty
 
     master, slave, path = open_pty()
@@ -31,7 +42,7 @@ def served(dev, *, tracker: bool = False, **emulator_kw
     th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
     th.start()
     try:
-        yield path, server, th
+        yield Served(path, server, emu, th)
     finally:
         stop.set()
         th.join(5)
@@ -39,6 +50,18 @@ def served(dev, *, tracker: bool = False, **emulator_kw
             server.close()
         os.close(master)
         os.close(slave)
+
+
+def slowed(dev, seconds: float):
+    """``dev`` whose every device step first sleeps ``seconds`` (a loop slower than real
+    time, as on a loaded machine); returns ``dev``."""
+    step = dev.step
+
+    def slow_step():
+        time.sleep(seconds)
+        step()
+    dev.step = slow_step
+    return dev
 
 
 @contextlib.contextmanager

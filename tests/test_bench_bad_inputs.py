@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 import pytest
+from bench_fixtures import served
 
 from hardware.protocol import DeviceState, FaultCode
 from hardware.registration import Registration, robot_identity, save_registration
@@ -33,23 +34,12 @@ PLANS_FIRST = {"run"}
 @pytest.fixture(scope="module")
 def device(robot, rig_cfg):
     """(pty path, SimDevice, DeviceEmulator) served in a thread for the module."""
-    from hardware.emulator import DeviceEmulator, open_pty
     from hardware.sim_device import SimDevice
     from hardware.sim_rig import make_plant
 
     dev = SimDevice(rig_cfg, make_plant(robot, "stiffness"), seed=4)
-    master, slave, path = open_pty()
-    emu = DeviceEmulator(dev, master)
-    stop = threading.Event()
-    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
-    th.start()
-    try:
-        yield path, dev, emu
-    finally:
-        stop.set()
-        th.join(timeout=5)
-        os.close(master)
-        os.close(slave)
+    with served(dev) as srv:
+        yield srv.path, dev, srv.emulator
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 import pytest
-from bench_fixtures import emulator_process, served
+from bench_fixtures import emulator_process, served, slowed
 from tolerances_hw import REG_ROTATION_RAD, REG_TRANSLATION_M
 
 from hardware.registration import Registration, robot_identity, save_registration
@@ -185,16 +185,11 @@ def test_emulator_that_falls_behind_keeps_its_clock_and_tracker(robot, rig_cfg):
     from hardware.plants import StiffnessPlant
     from hardware.sim_device import SimDevice
 
-    dev = SimDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None)
-    step = dev.step
-
-    def slow_step():
-        time.sleep(0.003)
-        step()
-    dev.step = slow_step
+    dev = slowed(SimDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None), 0.003)
     wall0 = time.monotonic()
-    with served(dev, tracker=True, max_catch_up=5) as (_, server, th):
-        with IGTLTracker("127.0.0.1", server.port, connect_timeout=5.0) as tr:
+    with served(dev, tracker=True, max_catch_up=5) as srv:
+        th = srv.thread
+        with IGTLTracker("127.0.0.1", srv.server.port, connect_timeout=5.0) as tr:
             time.sleep(1.0)
             frames = [f for f in tr.read() if f.valid]
             assert tr.clock == "header" and frames
@@ -220,17 +215,11 @@ def test_tracker_stays_on_the_rig_clock_while_the_device_falls_behind(robot, rig
     from hardware.serial_rig import SerialRig
     from hardware.sim_device import SimDevice
 
-    dev = SimDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None)
-    step = dev.step
-
-    def slow_step():
-        time.sleep(0.0012)
-        step()
-    dev.step = slow_step
+    dev = slowed(SimDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None), 0.0012)
     th_start = time.monotonic()
-    with served(dev, tracker=True, max_catch_up=5) as (path, server, _):
-        with SerialRig(path, robot) as rig, RegisteredTracker(
-                IGTLTracker("127.0.0.1", server.port, connect_timeout=5.0), np.eye(4),
+    with served(dev, tracker=True, max_catch_up=5) as srv:
+        with SerialRig(srv.path, robot) as rig, RegisteredTracker(
+                IGTLTracker("127.0.0.1", srv.server.port, connect_timeout=5.0), np.eye(4),
                 rig=rig) as tr:
             ahead, err, n, t_end = [], [], 0, time.monotonic() + 2.0
             while time.monotonic() < t_end:
@@ -347,7 +336,8 @@ def test_truth_tap_gives_the_rig_the_registered_true_tip(robot, rig_cfg, tmp_pat
     from hardware.sim_device import SimDevice
 
     dev = SimDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None)
-    with served(dev, tracker=True) as (path, server, _):
+    with served(dev, tracker=True) as srv:
+        path, server = srv.path, srv.server
         name, sha = robot_identity(robot)
         reg = save_registration(Registration(np.linalg.inv(server.T), name, sha, 0.0, 0.0, 0,
                                              0), tmp_path / "reg.json")

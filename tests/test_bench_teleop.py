@@ -100,8 +100,8 @@ def emulated(robot, rig_cfg, tmp_path):
     from hardware.plants import StiffnessPlant
 
     dev = _SharedGilDevice(rig_cfg, StiffnessPlant(robot), heartbeat_timeout=None)
-    with served(dev, tracker=True) as (path, server, _):
-        yield path, server, _registration(robot, server.T, tmp_path / "reg.json")
+    with served(dev, tracker=True) as srv:
+        yield srv.path, srv.server, _registration(robot, srv.server.T, tmp_path / "reg.json")
 
 
 def test_killing_the_tracker_server_mid_teleop_holds_within_0_3_s(emulated, robot, model,

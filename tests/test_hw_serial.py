@@ -11,6 +11,7 @@ import threading
 import time
 
 import pytest
+from bench_fixtures import served, slowed
 from tolerances_hw import (
     MIN_FRAME_RATE_HZ,
     PTY_TIMEOUT_S,
@@ -256,32 +257,15 @@ def test_an_emulator_behind_real_time_keeps_the_link_served(robot):
     must stay served meanwhile: the host gets FRAMEs and the device reads the heartbeats, so
     neither watchdog fires (a 200-step catch-up went 400 ms without either, and the device
     held a host that had sent every heartbeat)."""
-    from hardware.emulator import DeviceEmulator
     from hardware.plants import StiffnessPlant
     from hardware.sim_device import SimDevice
 
-    dev = SimDevice(rig_config(robot), StiffnessPlant(robot), heartbeat_timeout=None)
-    step = dev.step
-
-    def slow_step():
-        time.sleep(0.002)
-        step()
-    dev.step = slow_step
-    master, slave, path = open_pty()
-    emu = DeviceEmulator(dev, master)
-    stop = threading.Event()
-    th = threading.Thread(target=emu.serve, kwargs={"stop": stop}, daemon=True)
-    th.start()
-    try:
-        with SerialRig(path, robot) as rig:
-            t0 = time.monotonic()
-            while time.monotonic() - t0 < 1.5:
-                time.sleep(0.05)
-                assert rig.fault is None, rig.fault
-            assert not [e for e in rig.events() if e.severity >= 2]
-            assert dev.state != DeviceState.FAULT
-    finally:
-        stop.set()
-        th.join(5)
-        os.close(master)
-        os.close(slave)
+    dev = slowed(SimDevice(rig_config(robot), StiffnessPlant(robot), heartbeat_timeout=None),
+                 0.002)
+    with served(dev) as srv, SerialRig(srv.path, robot) as rig:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.5:
+            time.sleep(0.05)
+            assert rig.fault is None, rig.fault
+        assert not [e for e in rig.events() if e.severity >= 2]
+        assert dev.state != DeviceState.FAULT
